@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from dptracker_core.data.datasets import (Bdd100k, Coco, DatasetError, ExDark, Got10k, LaSOT, Shift,
-                                          SyntheticNightDataset, TrackingNet, build_dataset)
+                                          SyntheticNightDataset, TrackingNet)
+from dptracker_core.data.registry import build_dataset
 from dptracker_core.data.synthetic import NightSequenceConfig
 
 BOXES = np.array([[10, 12, 20, 16], [11, 12, 20, 16], [0, 0, 0, 0], [13, 14, 18, 15]], np.float32)

@@ -104,6 +104,29 @@ def test_mine_network_is_optional(tmp_path):
     assert not any(k.startswith("global_stat_x") for k in model.state_dict())
 
 
+def test_checkpoint_without_mine_loads_into_a_model_with_mine(tmp_path):
+    """Inference checkpoints (the bundled one) leave MINE out; build_model("t") still takes them."""
+    weights = {k: v for k, v in filled_state_dict("t").items() if not k.startswith("global_stat_x")}
+    path = write_official_checkpoint(tmp_path / "t_no_mine.pth.tar", weights)
+    model = build_model("t")
+    mine_before = {k: v.clone() for k, v in model.state_dict().items() if k.startswith("global_stat_x")}
+    load_checkpoint(model, path)
+    state = model.state_dict()
+    assert all(torch.equal(state[k], weights[k]) for k in weights)
+    assert mine_before and all(torch.equal(state[k], v) for k, v in mine_before.items())
+    del weights["backbone.norm.weight"]   # a missing inference weight is still an error
+    with pytest.raises(CheckpointMismatchError, match="1 missing keys: backbone.norm.weight"):
+        load_checkpoint(build_model("t"), write_official_checkpoint(tmp_path / "broken.pth.tar", weights))
+
+
+def test_bundled_checkpoint_loads_into_build_model_t():
+    from dptracker_core.assets import bundled_checkpoint
+    model = build_model("t")
+    load_checkpoint(model, bundled_checkpoint("t"))
+    out = model(torch.zeros(1, 3, 128, 128), torch.zeros(1, 3, 256, 256))
+    assert torch.isfinite(out["score_map"]).all()
+
+
 def test_parameter_counts_match_official(variant):
     counts = parameter_counts(build_model(variant))
     assert counts["total"]["numel"] == manifest(variant)["numel_parameters"]

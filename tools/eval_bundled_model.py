@@ -1,12 +1,19 @@
 #!/usr/bin/env python
-"""Evaluate the bundled model on 20 held-out synthetic night sequences against OpenCV CSRT, KCF
-and a static box, with the evaluation toolkit (dptracker_core.eval: one-pass runner + report).
+"""Held-out evaluation of the bundled model against OpenCV CSRT, KCF and a static box, in one run.
 
-    .venv/bin/python tools/eval_bundled_model.py [--checkpoint PATH] [--work /tmp/dptracker_eval]
+    .venv/bin/python tools/eval_bundled_model.py [--checkpoint PATH ...] [--image-root DIR] [--work DIR]
 
-Held-out sequences: seeds 90000..90019 with their own cities (world_seed = seed); the bundled
-model trained on seeds 1000..1099 in cities 1000..1024. 640x480, 120 frames each, written in the
-UAVDark135 layout. Results and the report (metrics.json, table.md, plots) go under --work.
+Three sets, none of which training ever saw (see the README's model card):
+- ``RealDay``: real photographs and cut-outs held out by source (the Debian package mate-backgrounds
+  and Tux Paint's vehicles/ and people/ stamps; tools/fetch_image_sources.sh downloads them) filmed by
+  the scene generator's moving camera in daylight. Ground truth: the generator's exact boxes (the
+  tight box of the cut-out's outline, or of the region of the photograph, in each frame).
+- ``RealNight``: the same frames darkened by a fixed rule that is not the training's night pipeline
+  (sRGB values to the power 2.2, times 0.35, plus Gaussian noise of sigma 4 grey levels).
+- ``Distractor``: dptracker_core.eval.distractor_scenes, a generator no training set uses (a
+  textured target and a look-alike distractor over a dark noisy background).
+Sequences are written in the UAVDark135 layout and scored by dptracker_core.eval (one-pass,
+pysot metrics); results, reports and a per-sequence table (``summary.md``) go under --work.
 """
 from __future__ import annotations
 
@@ -16,11 +23,68 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
+import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-HELD_OUT_SEEDS = range(90000, 90020)
+HELD_OUT_BACKGROUNDS = ("mate-backgrounds/usr/share/backgrounds/mate/nature/*",)
+HELD_OUT_OBJECTS = ("tuxpaint-stamps-default/usr/share/tuxpaint/stamps/vehicles/**/*.png",
+                    "tuxpaint-stamps-default/usr/share/tuxpaint/stamps/people/**/*.png")
+REAL_SEEDS = range(500000, 500016)        # training draws seeds 0 .. 199999
+DISTRACTOR_SEEDS = range(700000, 700008)
+
+
+@dataclass
+class ClipSequence:
+    """What write_uavdark_layout needs: a name, frames to iterate and boxes."""
+
+    name: str
+    frames: list
+    boxes: np.ndarray
+
+    def __iter__(self):
+        return iter(self.frames)
+
+
+def darken(frame: np.ndarray, seed: int) -> np.ndarray:
+    """The fixed night rule of the RealNight set (not the training's low-light pipeline)."""
+    rng = np.random.default_rng(seed)
+    dark = 255.0 * 0.35 * (frame.astype(np.float32) / 255.0) ** 2.2
+    return np.clip(dark + rng.normal(0, 4, frame.shape), 0, 255).astype(np.uint8)
+
+
+def real_sequences(image_root: Path, num_frames: int):
+    from dptracker_core.data.real_scenes import ImageLibrary, SceneConfig, SceneSequence
+    library = ImageLibrary.from_patterns(image_root, HELD_OUT_BACKGROUNDS, HELD_OUT_OBJECTS)
+    config = SceneConfig(num_frames=num_frames, light_levels=("day",), light_weights=(1.0,))
+    for seed in REAL_SEEDS:
+        scene = SceneSequence(library, config, seed)
+        frames = [scene.frame(i) for i in range(num_frames)]
+        kind = "cutout" if scene.target_is_cutout else "region"
+        yield (ClipSequence(f"real_{seed}_{kind}", frames, scene.boxes),
+               ClipSequence(f"real_{seed}_{kind}_night", [darken(f, seed * 1000 + i) for i, f in enumerate(frames)],
+                            scene.boxes))
+
+
+def distractor_sequences(num_frames: int):
+    from dptracker_core.eval.distractor_scenes import DistractorScene, DistractorSceneConfig
+    for seed in DISTRACTOR_SEEDS:
+        scene = DistractorScene(DistractorSceneConfig(seed=seed, num_frames=num_frames))
+        yield ClipSequence(f"distractor_{seed}", [scene.frame(i) for i in range(num_frames)], scene.boxes)
+
+
+def write_sets(work: Path, image_root: Path, num_frames: int) -> dict[str, Path]:
+    from dptracker_core.data.synthetic import write_uavdark_layout
+    roots = {"RealDay": work / "RealDay", "RealNight": work / "RealNight", "Distractor": work / "Distractor"}
+    expected = {"RealDay": len(REAL_SEEDS), "RealNight": len(REAL_SEEDS), "Distractor": len(DISTRACTOR_SEEDS)}
+    if all(len(list((roots[k] / "anno").glob("*.txt"))) == n for k, n in expected.items()):
+        return roots
+    for day, night in real_sequences(image_root, num_frames):
+        write_uavdark_layout(roots["RealDay"], [day])
+        write_uavdark_layout(roots["RealNight"], [night])
+    write_uavdark_layout(roots["Distractor"], distractor_sequences(num_frames))
+    return roots
 
 
 @dataclass
@@ -65,42 +129,54 @@ class BaselineFactory:
         return StaticBox() if self.kind == "static" else OpenCVTracker(self.kind)
 
 
-def write_sequences(root: Path, num_frames: int) -> Path:
-    from dptracker_core.data.synthetic import NightSequence, NightSequenceConfig, write_uavdark_layout
-    anno = root / "anno"
-    if anno.is_dir() and len(list(anno.glob("*.txt"))) == len(HELD_OUT_SEEDS):
-        return root
-    sequences = (NightSequence(NightSequenceConfig(width=640, height=480, num_frames=num_frames, seed=seed))
-                 for seed in HELD_OUT_SEEDS)
-    return write_uavdark_layout(root, sequences)
+def per_sequence_table(set_name: str, metrics: dict) -> str:
+    trackers = list(metrics)
+    names = sorted(next(iter(metrics.values()))["per_sequence"])
+    lines = [f"| {set_name} sequence | " + " | ".join(trackers) + " |", "|---|" + "---:|" * len(trackers)]
+    for name in names:
+        row = [metrics[t]["per_sequence"].get(name, {}).get("success", float("nan")) for t in trackers]
+        lines.append(f"| {name} | " + " | ".join(f"{v:.1f}" for v in row) + " |")
+    lines.append("| **mean AUC / prec@20** | " + " | ".join(
+        f"**{metrics[t]['success']:.1f}** / {metrics[t]['precision']:.1f}" for t in trackers) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--checkpoint", default=str(REPO / "dptracker_core" / "assets" / "dptracker_t_synthetic.pth"))
-    parser.add_argument("--name", default="DPTracker-T-synthetic", help="result folder / table name of the model")
-    parser.add_argument("--work", type=Path, default=Path("/tmp/dptracker_eval"))
-    parser.add_argument("--frames", type=int, default=120)
+    parser.add_argument("--checkpoint", nargs="+", default=[str(REPO / "dptracker_core" / "assets" / "dptracker_t_bundled.pth")],
+                        help="one or more DPTracker-T checkpoints (NAME=PATH names the result folder)")
+    parser.add_argument("--image-root", type=Path, default=Path("~/.cache/dptracker/image_sources").expanduser(),
+                        help="tools/fetch_image_sources.sh's folder")
+    parser.add_argument("--work", type=Path, default=Path("/tmp/dptracker_heldout"))
+    parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--workers", type=int, default=1)
-    parser.add_argument("--only", nargs="+", choices=("model", "csrt", "kcf", "static"),
-                        default=("model", "csrt", "kcf", "static"))
+    parser.add_argument("--baselines", nargs="*", choices=("csrt", "kcf", "static"), default=("csrt", "kcf", "static"))
     args = parser.parse_args(argv)
 
     from dptracker_core.eval.datasets import read_benchmark
     from dptracker_core.eval.report import markdown_table, write_report
     from dptracker_core.eval.runner import CheckpointTrackerFactory, run_benchmark
 
-    root = write_sequences(args.work / "night20", args.frames)
-    sequences = read_benchmark("UAVDark135", root)
-    results = args.work / "results"
-    folders = {"model": results / args.name, "csrt": results / "CSRT", "kcf": results / "KCF",
-               "static": results / "StaticBox"}
-    for kind in args.only:
-        factory = (CheckpointTrackerFactory(args.checkpoint, "t") if kind == "model" else BaselineFactory(kind))
-        run_benchmark(sequences, factory, folders[kind], args.workers, description=kind)
-    present = [folders[k] for k in ("model", "csrt", "kcf", "static") if folders[k].is_dir()]
-    metrics = write_report("SyntheticNight20", sequences, present, args.work / "report")
-    print(markdown_table([metrics]), end="")
+    roots = write_sets(args.work, args.image_root, args.frames)
+    models = dict(item.split("=", 1) if "=" in item else (Path(item).stem, item) for item in args.checkpoint)
+    summary = []
+    for set_name, root in roots.items():
+        sequences = read_benchmark("UAVDark135", root)
+        results = args.work / "results" / set_name
+        folders = []
+        for name, checkpoint in models.items():
+            folders.append(results / name)
+            run_benchmark(sequences, CheckpointTrackerFactory(checkpoint, "t"), folders[-1], args.workers,
+                          description=f"{set_name} {name}")
+        for kind in args.baselines:
+            folders.append(results / {"csrt": "CSRT", "kcf": "KCF", "static": "StaticBox"}[kind])
+            run_benchmark(sequences, BaselineFactory(kind), folders[-1], args.workers, description=f"{set_name} {kind}")
+        metrics = write_report(set_name, sequences, folders, args.work / "report" / set_name)
+        print(markdown_table([metrics]), end="")
+        summary.append(per_sequence_table(set_name, metrics))
+    (args.work / "summary.md").write_text("\n".join(summary))
+    print("\n".join(summary))
+    print(f"per-sequence success AUC: {args.work / 'summary.md'}")
     return 0
 
 

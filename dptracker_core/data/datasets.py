@@ -411,14 +411,3 @@ class SyntheticNightDataset(TrackingDataset):
 
     def load_frame(self, seq_id: int, frame_id: int) -> np.ndarray:
         return self.sequence(seq_id).frame(frame_id)
-
-
-READERS: dict[str, type[TrackingDataset]] = {
-    reader.name: reader for reader in (Got10k, LaSOT, TrackingNet, Coco, ExDark, Bdd100k, Shift, SyntheticNightDataset)}
-
-
-def build_dataset(name: str, **options) -> TrackingDataset:
-    """A reader by its config name with its options (`root` for every one but synthetic)."""
-    if name not in READERS:
-        raise DatasetError(f"unknown dataset {name!r}; known: {', '.join(sorted(READERS))}")
-    return READERS[name](**options)

@@ -47,7 +47,8 @@ def _mismatch_report(state_dict: Mapping[str, torch.Tensor], model: DPTracker) -
     expected = {k: tuple(v.shape) for k, v in model.state_dict().items()}
     found = {k: tuple(v.shape) for k, v in state_dict.items()}
     lines = []
-    missing = [k for k in expected if k not in found]
+    # Training-only weights (MINE) may be absent: inference checkpoints leave them out.
+    missing = [k for k in expected if k not in found and not k.startswith(_TRAINING_ONLY_PREFIXES)]
     unexpected = [k for k in found if k not in expected]
     wrong = [k for k in expected if k in found and expected[k] != found[k]]
     for title, keys in (("missing keys", missing), ("unexpected keys", unexpected)):
@@ -81,7 +82,8 @@ def load_checkpoint(model: DPTracker, path: str | os.PathLike, strict: bool = Tr
         raise CheckpointMismatchError("\n  ".join(message))
     compatible = {k: v for k, v in state_dict.items()
                   if k in model.state_dict() and model.state_dict()[k].shape == v.shape}
-    model.load_state_dict(compatible, strict=strict)
+    # Strictness was checked above (with MINE optional); PyTorch's own check would demand MINE.
+    model.load_state_dict(compatible, strict=False)
     return checkpoint
 
 

@@ -22,9 +22,10 @@ class ConfigError(ValueError):
 
 @dataclass
 class DatasetEntry:
-    name: str                       # a reader of dptracker_core.data.datasets.READERS
+    name: str                       # a reader of dptracker_core.data.registry.READERS
     weight: float = 1.0             # sampling ratio (DATASETS_RATIO)
     options: dict = field(default_factory=dict)   # reader keyword arguments, e.g. root
+    prerender: str | None = None    # this dataset's own data.prerender (None: data.prerender)
 
 
 @dataclass
@@ -188,8 +189,10 @@ def validate(config: Config) -> None:
         raise ConfigError(f"mode must be 'prompt' or 'full', got {config.mode!r}")
     if config.train.schedule not in ("step", "cosine"):
         raise ConfigError(f"train.schedule must be 'step' or 'cosine', got {config.train.schedule!r}")
-    if config.data.prerender not in ("none", "jpeg", "raw"):
-        raise ConfigError(f"data.prerender must be none, jpeg or raw, got {config.data.prerender!r}")
+    for where, prerender in [("data.prerender", config.data.prerender)] + [
+            (f"data.datasets[{i}].prerender", d.prerender) for i, d in enumerate(config.data.datasets) if d.prerender]:
+        if prerender not in ("none", "jpeg", "raw"):
+            raise ConfigError(f"{where} must be none, jpeg or raw, got {prerender!r}")
     if not config.data.datasets:
         raise ConfigError("data.datasets is empty: name at least one training set")
     if config.train.batch_size < 1 or config.data.samples_per_epoch < config.train.batch_size:

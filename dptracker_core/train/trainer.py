@@ -49,7 +49,8 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
-from ..data.datasets import SequenceInfo, TrackingDataset, build_dataset
+from ..data.datasets import SequenceInfo, TrackingDataset
+from ..data.registry import build_dataset
 from ..data.pairs import SamplingConfig, TrackingPairDataset, worker_seed
 from ..model import build_model, load_checkpoint, save_checkpoint
 from ..model.checkpoint import read_checkpoint
@@ -181,8 +182,9 @@ def build_pair_dataset(config: Config, log=None) -> TrackingPairDataset:
             options["sequence"] = NightSequenceConfig(**{k: tuple(v) if isinstance(v, list) else v
                                                          for k, v in options["sequence"].items()})
         dataset = build_dataset(entry.name, **options)
-        if config.data.prerender != "none":
-            dataset = PrerenderedDataset(dataset, config.data.prerender, log=log)
+        prerender = entry.prerender or config.data.prerender
+        if prerender != "none":
+            dataset = PrerenderedDataset(dataset, prerender, log=log)
         datasets.append(dataset)
         weights.append(entry.weight)
     sampling = SamplingConfig(samples_per_epoch=config.data.samples_per_epoch, max_gap=config.data.max_gap,

@@ -1,0 +1,138 @@
+"""Real-photograph scene sequences (training data), the low-light pipeline, and the evaluation-only
+distractor generator."""
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+
+from dptracker_core.data import lowlight
+from dptracker_core.data.datasets import DatasetError
+from dptracker_core.data.pairs import SamplingConfig, TrackingPairDataset
+from dptracker_core.data.real_scenes import ImageLibrary, RealSceneDataset, SceneConfig, SceneSequence
+from dptracker_core.data.registry import READERS, build_dataset
+from dptracker_core.eval.distractor_scenes import DistractorScene, DistractorSceneConfig
+
+
+def _photo(rng, colour=None):
+    if colour is not None:
+        return np.full((300, 400, 3), colour, np.uint8)
+    low = cv2.resize(rng.uniform(0, 255, (8, 10, 3)).astype(np.float32), (400, 300), interpolation=cv2.INTER_CUBIC)
+    return np.clip(low + rng.normal(0, 25, low.shape), 0, 255).astype(np.uint8)
+
+
+def _cutout(colour, size=(60, 90)):
+    rgba = np.zeros((*size, 4), np.uint8)
+    cv2.ellipse(rgba, (size[1] // 2, size[0] // 2), (size[1] // 2 - 4, size[0] // 2 - 4), 0, 0, 360,
+                (*colour, 255), -1)
+    return rgba
+
+
+@pytest.fixture
+def image_root(tmp_path):
+    rng = np.random.default_rng(0)
+    (tmp_path / "photos").mkdir()
+    for k in range(2):
+        cv2.imwrite(str(tmp_path / "photos" / f"p{k}.jpg"), cv2.cvtColor(_photo(rng), cv2.COLOR_RGB2BGR))
+    (tmp_path / "plain").mkdir()
+    cv2.imwrite(str(tmp_path / "plain" / "blue.png"), cv2.cvtColor(_photo(rng, (0, 0, 255)), cv2.COLOR_RGB2BGR))
+    (tmp_path / "stamps").mkdir()
+    cv2.imwrite(str(tmp_path / "stamps" / "red.png"), cv2.cvtColor(_cutout((255, 0, 0)), cv2.COLOR_RGBA2BGRA))
+    cv2.imwrite(str(tmp_path / "stamps" / "green.png"), cv2.cvtColor(_cutout((0, 255, 0), (40, 40)), cv2.COLOR_RGBA2BGRA))
+    # Not a cut-out (no alpha): skipped.
+    cv2.imwrite(str(tmp_path / "stamps" / "opaque.png"), _photo(rng))
+    return tmp_path
+
+
+def test_library_keeps_only_real_cutouts(image_root):
+    library = ImageLibrary.from_patterns(image_root, ["photos/*"], ["stamps/*.png"])
+    assert len(library.backgrounds) == 2 and len(library.objects) == 2
+    assert all(o.shape[2] == 4 and (o[..., 3] > 127).any() for o in library.objects)
+    # Cropped to the alpha: the ellipse (semi-axes 41 x 26 px) spans 2 * axis + 1 pixels.
+    assert library.objects[1].shape[:2] == (53, 83)
+
+
+def test_library_errors_name_the_path(image_root):
+    with pytest.raises(DatasetError, match="no image root"):
+        ImageLibrary.from_patterns(image_root / "nowhere", ["*"], ["*"])
+    with pytest.raises(DatasetError, match=r"no objects images match \['stamps/\*.jpg'\]"):
+        ImageLibrary.from_patterns(image_root, ["photos/*"], ["stamps/*.jpg"])
+
+
+def test_sequence_is_deterministic_and_seed_dependent(image_root):
+    library = ImageLibrary.from_patterns(image_root, ["photos/*"], ["stamps/*.png"])
+    config = SceneConfig(width=160, height=120, num_frames=12, target_size=(14.0, 30.0))
+    a, b, c = (SceneSequence(library, config, seed) for seed in (3, 3, 4))
+    assert np.array_equal(a.boxes, b.boxes) and np.array_equal(a.frame(7), b.frame(7))
+    assert not np.array_equal(a.boxes, c.boxes)
+    assert a.frame(0).shape == (120, 160, 3) and a.frame(0).dtype == np.uint8
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_box_is_the_tight_box_of_the_rendered_cutout(image_root, seed):
+    """A red cut-out over a plain blue photograph by day: the box equals the red pixels' extent."""
+    library = ImageLibrary.from_patterns(image_root, ["plain/*"], ["stamps/red.png"])
+    config = SceneConfig(width=320, height=240, num_frames=2, light_levels=("day",), light_weights=(1.0,),
+                         paste_probability=1.0, distractor_probability=0.0, occluder_probability=0.0,
+                         target_size=(30.0, 60.0))
+    scene = SceneSequence(library, config, seed)
+    frame = scene.frame(0).astype(int)
+    red = (frame[..., 0] > 128) & (frame[..., 2] < 128)
+    ys, xs = np.nonzero(red)
+    assert len(xs) > 100
+    x, y, w, h = scene.boxes[0]
+    inside = (x >= 0) and (y >= 0) and (x + w <= 320) and (y + h <= 240)
+    if inside:
+        assert abs(xs.min() - x) <= 1.5 and abs(xs.max() + 1 - (x + w)) <= 1.5
+        assert abs(ys.min() - y) <= 1.5 and abs(ys.max() + 1 - (y + h)) <= 1.5
+        assert scene.visible[0]
+
+
+def test_night_is_darker_and_noisier_than_day():
+    rng = np.random.default_rng(1)
+    low = rng.uniform(60, 200, (6, 8, 3)).astype(np.float32)
+    image = np.clip(cv2.resize(low, (160, 120), interpolation=cv2.INTER_CUBIC), 0, 255).astype(np.uint8)
+    day = lowlight.sample_params(np.random.default_rng(2), "day")
+    night = lowlight.LowLightParams("night", cast=lowlight.LIGHT_COLOURS["sodium"], ambient=0.1,
+                                    photons_at_white=200, read_noise=4, target_mean=0.02, jpeg_quality=90)
+    day_frames = [lowlight.render(image, day, np.random.default_rng(k)).astype(float) for k in range(2)]
+    night_frames = [lowlight.render(image, night, np.random.default_rng(k)).astype(float) for k in range(2)]
+    assert np.abs(day_frames[0] - image).mean() < 6          # day: about the photograph
+    assert night_frames[0].mean() < 0.6 * day_frames[0].mean()
+    assert np.std(night_frames[0] - night_frames[1]) > 2 * np.std(day_frames[0] - day_frames[1])
+    # Sodium light: red above blue.
+    assert night_frames[0][..., 0].mean() > 1.3 * night_frames[0][..., 2].mean()
+
+
+def test_light_pools_brighten_where_the_lamp_is():
+    pools = lowlight.light_pools((50, 80), np.array([[20.0, 25.0]]), np.array([8.0]), np.array([3.0]), 0.1)
+    assert pools[25, 20] == pytest.approx(3.1, rel=1e-3) and pools[25, 79] == pytest.approx(0.1, abs=1e-3)
+
+
+def test_real_scenes_make_training_pairs(image_root):
+    dataset = build_dataset("real_scenes", root=str(image_root), backgrounds=["photos/*"], objects=["stamps/*.png"],
+                            num_sequences=50, scene={"width": 320, "height": 240, "num_frames": 30})
+    assert READERS["real_scenes"] is RealSceneDataset and len(dataset) == 50
+    pairs = TrackingPairDataset([dataset], sampling=SamplingConfig(samples_per_epoch=4, max_gap=20), seed=1)
+    sample = pairs[0]
+    assert sample["template_images"].shape == (3, 128, 128) and sample["search_images"].shape == (3, 256, 256)
+    cx, cy = (sample["search_anno"][:2] + sample["search_anno"][2:] / 2).tolist()
+    assert 0.2 < cx < 0.8 and 0.2 < cy < 0.8    # the search crop is centred near the target (jitter 3)
+
+
+def test_distractor_scenes_are_deterministic_and_have_the_target_in_its_box():
+    config = DistractorSceneConfig(seed=5, num_frames=20, noise_sigma=0.0)
+    a, b = DistractorScene(config), DistractorScene(config)
+    assert np.array_equal(a.frame(10), b.frame(10)) and np.array_equal(a.boxes, b.boxes)
+    box = a.boxes[10]
+    centre = (box[:2] + box[2:] / 2).astype(int)
+    # The box's centre shows the target's texture, not the background it was drawn over.
+    flicker = a.flicker[10]
+    assert np.abs(a.frame(10)[centre[1], centre[0]] - a.background[centre[1], centre[0]] * flicker).max() > 1
+
+
+def test_training_never_imports_the_evaluation_generator():
+    code = ("import sys, dptracker_core.train.trainer, dptracker_core.data.registry; "
+            "assert 'dptracker_core.eval.distractor_scenes' not in sys.modules")
+    subprocess.run([sys.executable, "-c", code], check=True)

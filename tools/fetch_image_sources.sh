@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# Download the Debian packages whose photographs and cut-outs the bundled model trains and is
+# evaluated on, and unpack each into DIR/<package>/ (no installation, no root needed).
+#   tools/fetch_image_sources.sh [DIR]      (default: ~/.cache/dptracker/image_sources)
+# Training: plasma-workspace-wallpapers, gnome-backgrounds, lomiri-wallpapers, ukui-wallpapers
+# (backgrounds) and tuxpaint-stamps-default (cut-outs, all categories but vehicles and people).
+# Held out for evaluation only: mate-backgrounds (photographs) and tuxpaint's vehicles and people.
+set -euo pipefail
+DIR=${1:-${XDG_CACHE_HOME:-$HOME/.cache}/dptracker/image_sources}
+PACKAGES=(plasma-workspace-wallpapers gnome-backgrounds lomiri-wallpapers ukui-wallpapers
+          tuxpaint-stamps-default mate-backgrounds)
+mkdir -p "$DIR/debs"
+cd "$DIR/debs"
+for package in "${PACKAGES[@]}"; do
+    if [ -d "$DIR/$package" ]; then continue; fi
+    if ! ls "${package}"_*.deb >/dev/null 2>&1; then
+        apt-get download "$package" || { echo "error: apt-get download $package failed (apt-get update first?)" >&2; exit 1; }
+    fi
+    mkdir -p "$DIR/$package.partial"
+    dpkg -x "${package}"_*.deb "$DIR/$package.partial"
+    mv "$DIR/$package.partial" "$DIR/$package"
+done
+echo "$DIR"
