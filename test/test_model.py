@@ -180,8 +180,34 @@ def test_deform_conv_matches_loop_reference(kernel, stride, padding):
     weight = torch.randn(5, 3, kernel, kernel, generator=generator)
     bias = torch.randn(5, generator=generator)
     ours = deform_conv2d(x, offset, weight, bias, stride=stride, padding=padding)
+    # grid_sample's coordinate normalisation round trip costs ~1e-6 px: 2e-5 on these sums of 27-48 products.
     np.testing.assert_allclose(ours.numpy(), loop_deform_conv(x, offset, weight, bias, stride, padding),
-                               rtol=0, atol=1e-5)
+                               rtol=0, atol=2e-5)
+
+
+@pytest.mark.parametrize("peak", [(0, 0), (15, 15), (0, 9), (7, 15), None])
+def test_head_at_peak_equals_full_maps(variant, peak):
+    """Size and offset computed over the peak's receptive field only give the full maps' box,
+    also at the grid's corners and edges (where the full maps' zero padding matters)."""
+    from dptracker_core.model.head import box_at_peak
+    from dptracker_core.tracker.backends import hann_window
+    torch.manual_seed(0)
+    model = build_model(variant)
+    tokens = torch.randn(2, 256, model.config.embed_dim)
+    window = hann_window(16)
+    if peak is not None:   # a window that puts the peak on this cell
+        window = torch.full((1, 1, 16, 16), 1e-3)
+        window[..., peak[0], peak[1]] = 1.0
+    # float64: the same function (1e-4 px of the 256 px crop, with room to spare); float32: the
+    # window's convolutions sum in another order than the full map's, a rounding-level difference.
+    for dtype, tolerance_px in ((torch.float64, 1e-9), (torch.float32, 1e-3)):
+        head = model.box_head.to(dtype)
+        with torch.no_grad():
+            full = head(tokens.to(dtype))
+            at_peak = head.peak(tokens.to(dtype), window.to(dtype))
+        expected = box_at_peak(full["score_map"] * window.to(dtype), full["size_map"], full["offset_map"])
+        assert torch.equal(at_peak.score_map, full["score_map"])
+        assert (at_peak.box - expected).abs().max().item() * 256 < tolerance_px
 
 
 @pytest.mark.parametrize("template_shape,search_shape", [

@@ -2,7 +2,9 @@
 
 A track runs two graphs: ``template`` (once per track: template crop -> its
 three token streams) and ``search`` (every frame: template streams + search crop
--> score, size and offset maps). The model's behaviour survives export exactly:
+-> score map and the box at the peak of the Hann-windowed score map, with the
+size and offset branches run only around that peak). The model's behaviour
+survives export exactly:
 
 * T's gated blocks become ONNX ``If`` nodes (``torch.cond``), so the graph runs
   a block only when its gate fires, as the eager model does, frame by frame;
@@ -21,9 +23,11 @@ import torch
 import torch.nn as nn
 
 from ..model import DPTracker, TokenStreams
+from ..model.gates import GateExecution
+from ..tracker.preprocessing import hann_window
 
 STREAM_NAMES = ("template_tokens", "template_illu", "template_view")
-MAP_NAMES = ("score_map", "size_map", "offset_map")
+OUTPUT_NAMES = ("score_map", "box")
 
 
 def stream_names(model: DPTracker) -> list[str]:
@@ -42,15 +46,19 @@ class TemplateGraph(nn.Module):
 
 
 class SearchGraph(nn.Module):
+    """Template streams + search crop -> score map and the box at the Hann-windowed peak."""
+
     def __init__(self, model: DPTracker):
         super().__init__()
         self.model = model
+        self.register_buffer("window", hann_window(model.config.search_grid))
 
     def forward(self, *inputs: torch.Tensor):
         *streams, search = inputs
         template = TokenStreams(*streams, *(None,) * (3 - len(streams)))
-        out = self.model.track(template, search, self.model.ce_template_mask(search.shape[0], search.device))
-        return tuple(out[name] for name in MAP_NAMES)
+        return tuple(self.model.track_peak(template, search, self.window,
+                                           self.model.ce_template_mask(search.shape[0], search.device),
+                                           gates=GateExecution.GRAPH))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -103,12 +111,8 @@ def export_onnx(model: DPTracker, directory: str | os.PathLike) -> ExportedModel
         streams = TemplateGraph(model)(template)
         torch.onnx.export(TemplateGraph(model).eval(), (template,), exported.template_path, dynamo=True,
                           input_names=["template"], output_names=names, verbose=False)
-        model.backbone.graph_gates = True
-        try:
-            torch.onnx.export(SearchGraph(model).eval(), (*streams, search), exported.search_path, dynamo=True,
-                              input_names=[*names, "search"], output_names=list(MAP_NAMES), verbose=False)
-        finally:
-            model.backbone.graph_gates = False
+        torch.onnx.export(SearchGraph(model).eval(), (*streams, search), exported.search_path, dynamo=True,
+                          input_names=[*names, "search"], output_names=list(OUTPUT_NAMES), verbose=False)
     exported.write_manifest(variant=config.name, pfi=config.pfi, pip=config.pip, dvp=config.dvp)
     return exported
 

@@ -11,8 +11,10 @@ outside, computed as torchvision computes it (corner weights from the fractional
 part, each out-of-image corner contributing zero). The samples are laid out as a
 ``(Ho*kh, Wo*kw)`` image in which each output position owns a ``kh x kw`` tile, so a
 plain convolution with kernel = stride = (kh, kw) over it is the deformable conv.
-The corners are gathered by flat index rather than through ``grid_sample``, whose
-coordinate normalisation round trip costs about 1e-6 px of float32 precision.
+The sampling is ``grid_sample`` (an ONNX ``GridSample``, which OpenVINO and onnxruntime run
+with optimised kernels; gathering the four corners by index became ``GatherElements``, which
+OpenVINO runs in a slow reference kernel). Its coordinate normalisation round trip costs about
+1e-6 px of float32 precision, far inside the reference tolerances.
 """
 from __future__ import annotations
 
@@ -31,26 +33,6 @@ def _tap_grid(out_size: int, kernel: int, stride: int, padding: int, dilation: i
     return (out_pos[:, None] + taps[None, :]).reshape(-1)
 
 
-def bilinear_sample(image: torch.Tensor, sample_y: torch.Tensor, sample_x: torch.Tensor) -> torch.Tensor:
-    """Sample (N, C, H, W) at pixel coordinates (N, h, w) each; zero outside the image."""
-    n, channels, height, width = image.shape
-    flat = image.reshape(n, channels, height * width)
-    floor_y, floor_x = torch.floor(sample_y), torch.floor(sample_x)
-    frac_y, frac_x = sample_y - floor_y, sample_x - floor_x
-    # Integer pixel indices, so that reduced-precision inference cannot round them.
-    y0, x0 = floor_y.to(torch.int64), floor_x.to(torch.int64)
-    out = None
-    for dy, weight_y in ((0, 1 - frac_y), (1, frac_y)):
-        for dx, weight_x in ((0, 1 - frac_x), (1, frac_x)):
-            yy, xx = y0 + dy, x0 + dx
-            inside = (yy >= 0) & (yy <= height - 1) & (xx >= 0) & (xx <= width - 1)
-            index = (yy.clamp(0, height - 1) * width + xx.clamp(0, width - 1)).reshape(n, 1, -1)
-            corner = flat.gather(2, index.expand(-1, channels, -1)).reshape(n, channels, *sample_y.shape[1:])
-            term = (weight_y * weight_x * inside.to(image.dtype)).unsqueeze(1) * corner
-            out = term if out is None else out + term
-    return out
-
-
 def deform_conv2d(x: torch.Tensor, offset: torch.Tensor, weight: torch.Tensor,
                   bias: torch.Tensor | None = None, stride: int = 1, padding: int = 0,
                   dilation: int = 1) -> torch.Tensor:
@@ -59,15 +41,18 @@ def deform_conv2d(x: torch.Tensor, offset: torch.Tensor, weight: torch.Tensor,
     ``offset`` is (N, 2*kh*kw, Ho, Wo) with (dy, dx) pairs per tap in row-major
     tap order, as ``torchvision.ops.deform_conv2d`` expects (one offset group).
     """
-    n = x.shape[0]
+    n, _, height, width = x.shape
     kh, kw = weight.shape[-2:]
     ho, wo = offset.shape[-2:]
     offset = offset.reshape(n, kh, kw, 2, ho, wo)
     dy = offset[:, :, :, 0].permute(0, 3, 1, 4, 2).reshape(n, ho * kh, wo * kw)
     dx = offset[:, :, :, 1].permute(0, 3, 1, 4, 2).reshape(n, ho * kh, wo * kw)
-    base_y = _tap_grid(ho, kh, stride, padding, dilation, x.device, x.dtype)
-    base_x = _tap_grid(wo, kw, stride, padding, dilation, x.device, x.dtype)
-    sampled = bilinear_sample(x, base_y[None, :, None] + dy, base_x[None, None, :] + dx)
+    sample_y = _tap_grid(ho, kh, stride, padding, dilation, x.device, x.dtype)[None, :, None] + dy
+    sample_x = _tap_grid(wo, kw, stride, padding, dilation, x.device, x.dtype)[None, None, :] + dx
+    # align_corners=True maps -1/+1 to the centres of the first/last pixel, so pixel coordinate p
+    # is 2p/(size-1) - 1; zero padding drops each out-of-image corner as torchvision does.
+    grid = torch.stack([sample_x * (2.0 / (width - 1)) - 1, sample_y * (2.0 / (height - 1)) - 1], dim=-1)
+    sampled = F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
     return F.conv2d(sampled, weight, bias, stride=(kh, kw))
 
 

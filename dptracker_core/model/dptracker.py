@@ -18,14 +18,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import NamedTuple
 
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from .candidate_elimination import eliminate_candidates, restore_search_grid, template_attention_scores
 from .config import DPTrackerConfig
-from .head import CenterHead
+from .gates import GateExecution, gate_probability, keep_where_active, run_block_if
+from .head import CenterHead, HeadPeak
 from .mine import GlobalStatisticsNetwork
 from .prompters import IlluminationPrompter, PromptFeatureInteraction, ViewPrompter
 
@@ -78,33 +79,8 @@ class Attention(nn.Module):
         q, k, v = self.qkv(x).reshape(batch, length, 3, self.num_heads, dim // self.num_heads
                                       ).permute(2, 0, 3, 1, 4).unbind(0)
         out = F.scaled_dot_product_attention(q, k, v).transpose(1, 2).reshape(batch, length, dim)
-        scores = None
-        if template_weights is not None:
-            num_template = template_weights.shape[1]
-            scale = (dim // self.num_heads) ** -0.5
-            rows = ((q[:, :, :num_template] @ k.transpose(-2, -1)) * scale).softmax(dim=-1)
-            weights = template_weights[:, None, :, None]
-            scores = ((rows[..., num_template:] * weights).sum(2) / weights.sum(2)).mean(dim=1)
+        scores = template_attention_scores(q, k, template_weights) if template_weights is not None else None
         return self.proj(out), scores
-
-
-class CandidateElimination(NamedTuple):
-    """Which search tokens a CE block kept, as positions in its input order."""
-
-    kept: torch.Tensor
-    removed: torch.Tensor
-
-
-def eliminate_candidates(scores: torch.Tensor, keep: int, num_template: int,
-                         *streams: torch.Tensor) -> tuple[CandidateElimination, list[torch.Tensor]]:
-    """Keep the ``keep`` highest-scoring search tokens of every stream, by descending score."""
-    order = torch.sort(scores, dim=1, descending=True).indices
-    kept, removed = order[:, :keep], order[:, keep:]
-    pruned = []
-    for stream in streams:
-        index = kept.unsqueeze(-1).expand(-1, -1, stream.shape[-1])
-        pruned.append(torch.cat([stream[:, :num_template], stream[:, num_template:].gather(1, index)], dim=1))
-    return CandidateElimination(kept, removed), pruned
 
 
 class Block(nn.Module):
@@ -126,10 +102,6 @@ class Block(nn.Module):
             self.viewblock = PromptFeatureInteraction(dim)
             self.illublock = PromptFeatureInteraction(dim)
         self.keep_ratio = config.ce_keep_ratio if index in config.ce_blocks else 1.0
-
-    def gate_probability(self, x: torch.Tensor) -> torch.Tensor:
-        """AVTrack's gate: a linear map over the first channel of every token."""
-        return torch.sigmoid(self.active_score_module(x[:, :, 0]))
 
     def forward(self, x: torch.Tensor, illu: torch.Tensor | None, view: torch.Tensor | None,
                 template_weights: torch.Tensor | None = None):
@@ -161,30 +133,10 @@ class TokenStreams:
     view: torch.Tensor | None
 
 
-def _block_if(condition: torch.Tensor, block: Block, x: torch.Tensor, illu, view):
-    """Run or skip a gated block inside the graph (an ONNX ``If``), for export."""
-    streams = tuple(s for s in (x, illu, view) if s is not None)
-
-    def run(*inputs):
-        x_in, illu_in, view_in = (*inputs, None, None)[:3]
-        outputs = (s for s in block(x_in, illu_in, view_in)[:3] if s is not None)
-        # A branch may not return its inputs: streams a block leaves alone are copied.
-        return tuple(o.clone() if any(o is i for i in inputs) else o for o in outputs)
-
-    def skip(*inputs):
-        return tuple(s.clone() for s in inputs)
-
-    out = torch.cond(condition, run, skip, streams)
-    return (*out, None, None)[:3]
-
-
 class DPTrackerBackbone(nn.Module):
     def __init__(self, config: DPTrackerConfig):
         super().__init__()
         self.config = config
-        # Gated blocks as graph conditionals instead of Python branches, so that
-        # an exported graph skips exactly the blocks the eager model skips.
-        self.graph_gates = False
         dim = config.embed_dim
         # Stored by the official checkpoints though unused at inference: the
         # class token and the 14x14 pretraining position table.
@@ -210,7 +162,8 @@ class DPTrackerBackbone(nn.Module):
         return TokenStreams(patches + pos_embed, illu, view)
 
     def forward(self, template: TokenStreams, search: TokenStreams,
-                ce_template_weights: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:
+                ce_template_weights: torch.Tensor | None = None,
+                gates: GateExecution = GateExecution.EAGER) -> tuple[torch.Tensor, dict]:
         x = torch.cat([template.tokens, search.tokens], dim=1)
         illu = torch.cat([template.illu, search.illu], dim=1) if template.illu is not None else None
         view = torch.cat([template.view, search.view], dim=1) if template.view is not None else None
@@ -223,18 +176,17 @@ class DPTrackerBackbone(nn.Module):
         gated_from = self.config.gated_from_block
         for i, block in enumerate(self.blocks):
             if gated_from is not None and i >= gated_from:
-                probability = block.gate_probability(x)
+                probability = gate_probability(block.active_score_module, x)
                 probs_active.append(probability)
                 active = probability > 0.5
                 if self.training:
                     new_x, new_illu, new_view, _ = block(x, illu, view)
-                    x = torch.where(active.unsqueeze(-1), new_x, x)
-                    illu = torch.where(active.unsqueeze(-1), new_illu, illu) if illu is not None else None
-                    view = torch.where(active.unsqueeze(-1), new_view, view) if view is not None else None
+                    x, illu, view = (keep_where_active(active, new, old)
+                                     for new, old in ((new_x, x), (new_illu, illu), (new_view, view)))
                     continue
                 # At inference a block runs for the whole batch if any sample wants it.
-                if self.graph_gates:
-                    x, illu, view = _block_if(active.any(), block, x, illu, view)
+                if gates is GateExecution.GRAPH:
+                    x, illu, view = run_block_if(active.any(), block, x, illu, view)
                     continue
                 if not bool(active.any()):
                     continue
@@ -246,12 +198,8 @@ class DPTrackerBackbone(nn.Module):
         x = self.norm(x)
         search_tokens = x[:, num_template:]
         if removed_indexes:
-            # Pruned positions get zero vectors (not normalised), then every token
-            # goes back to its spatial position.
-            batch, kept, dim = search_tokens.shape
-            padded = torch.cat([search_tokens, search_tokens.new_zeros(batch, num_search - kept, dim)], dim=1)
-            order = torch.cat([search_index, *removed_indexes], dim=1)
-            search_tokens = torch.zeros_like(padded).scatter(1, order.unsqueeze(-1).expand(-1, -1, dim), padded)
+            # Pruned positions get zero vectors (not normalised).
+            search_tokens = restore_search_grid(search_tokens, search_index, removed_indexes, num_search)
         aux = {"removed_indexes_s": removed_indexes, "probs_active": probs_active,
                "active_blocks": active_blocks}
         return torch.cat([x[:, :num_template], search_tokens], dim=1), aux
@@ -288,7 +236,24 @@ class DPTracker(nn.Module):
         return self.backbone.embed(template, self.backbone.pos_embed_z)
 
     def track(self, template: TokenStreams, search: torch.Tensor,
-              ce_template_mask: torch.Tensor | None = None) -> dict:
+              ce_template_mask: torch.Tensor | None = None,
+              gates: GateExecution = GateExecution.EAGER) -> dict:
+        features, aux = self._features(template, search, ce_template_mask, gates)
+        out = self.box_head(features[:, -self.config.num_search_tokens:])
+        out.update(aux)
+        out["backbone_feat"] = features
+        return out
+
+    def track_peak(self, template: TokenStreams, search: torch.Tensor, window: torch.Tensor,
+                   ce_template_mask: torch.Tensor | None = None,
+                   gates: GateExecution = GateExecution.EAGER) -> HeadPeak:
+        """What the tracker reads: the score map and the box at the peak of ``window * score_map``
+        (size and offset computed only around that peak; see ``CenterHead.peak``)."""
+        features, _ = self._features(template, search, ce_template_mask, gates)
+        return self.box_head.peak(features[:, -self.config.num_search_tokens:], window)
+
+    def _features(self, template: TokenStreams, search: torch.Tensor, ce_template_mask: torch.Tensor | None,
+                  gates: GateExecution) -> tuple[torch.Tensor, dict]:
         self._check_image("search", search, self.config.search_size)
         if search.shape[0] != template.tokens.shape[0]:
             raise ModelInputError(f"template batch {template.tokens.shape[0]} != search batch {search.shape[0]}")
@@ -299,11 +264,7 @@ class DPTracker(nn.Module):
                                       f" got {tuple(ce_template_mask.shape)}")
             weights = ce_template_mask.to(search.dtype)
         search_streams = self.backbone.embed(search, self.backbone.pos_embed_x)
-        features, aux = self.backbone(template, search_streams, weights)
-        out = self.box_head(features[:, -self.config.num_search_tokens:])
-        out.update(aux)
-        out["backbone_feat"] = features
-        return out
+        return self.backbone(template, search_streams, weights, gates)
 
     def forward(self, template: torch.Tensor, search: torch.Tensor,
                 ce_template_mask: torch.Tensor | None = None) -> dict:

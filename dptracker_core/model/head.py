@@ -1,8 +1,20 @@
-"""OSTrack's centre head: score, size and offset maps over the search token grid."""
+"""OSTrack's centre head: score, size and offset maps over the search token grid.
+
+The tracker reads the size and offset maps at one cell only, the peak of the windowed score
+map. ``CenterHead.peak`` therefore runs the score branch over the whole grid and the size and
+offset branches only over the peak's receptive field (four 3x3 convolutions: a 9x9 window),
+with the zero padding of the full maps reproduced at the grid border: the same box as the
+full maps at about a third of the size and offset branches' cost.
+"""
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import torch
 import torch.nn as nn
+import torch.nn.functional as F
+
+RECEPTIVE_RADIUS = 4   # four 3x3 layers before each branch's 1x1 output layer
 
 
 def _conv_bn_relu(in_channels: int, out_channels: int) -> nn.Sequential:
@@ -30,6 +42,11 @@ def box_at_peak(score_map: torch.Tensor, size_map: torch.Tensor, offset_map: tor
                       (index_y.to(offset.dtype) + offset[:, 1:]) / feat_size, size], dim=1)
 
 
+class HeadPeak(NamedTuple):
+    score_map: torch.Tensor   # (N, 1, H, W) centre scores, before any window
+    box: torch.Tensor         # (N, 4) cx, cy, w, h normalised to the search crop, at the windowed peak
+
+
 def _clamped_sigmoid(x: torch.Tensor) -> torch.Tensor:
     return torch.clamp(torch.sigmoid(x), min=1e-4, max=1 - 1e-4)
 
@@ -53,9 +70,50 @@ class CenterHead(nn.Module):
             x = getattr(self, f"conv{i}_{prefix}")(x)
         return x
 
-    def forward(self, search_tokens: torch.Tensor) -> dict[str, torch.Tensor]:
+    def _grid(self, search_tokens: torch.Tensor) -> torch.Tensor:
         batch, length, channels = search_tokens.shape
-        x = search_tokens.transpose(1, 2).reshape(batch, channels, self.feat_size, self.feat_size)
+        return search_tokens.transpose(1, 2).reshape(batch, channels, self.feat_size, self.feat_size)
+
+    def _run_at(self, prefix: str, window: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor) -> torch.Tensor:
+        """A branch's output at the window's centre cell, from the (2r+1)^2 input window whose
+        cells have grid coordinates ``rows`` x ``cols`` (N, 2r+1); cells off the grid are zero."""
+        x = window
+        for i in range(1, RECEPTIVE_RADIUS + 1):
+            conv, norm, act = getattr(self, f"conv{i}_{prefix}")
+            x = act(norm(F.conv2d(x, conv.weight, conv.bias)))
+            if i < RECEPTIVE_RADIUS:   # what the full map's next layer would see as zero padding
+                r, c = rows[:, i:rows.shape[1] - i], cols[:, i:cols.shape[1] - i]
+                on_grid = ((r >= 0) & (r < self.feat_size))[:, None, :, None] \
+                    & ((c >= 0) & (c < self.feat_size))[:, None, None, :]
+                x = x * on_grid.to(x.dtype)
+        return getattr(self, f"conv5_{prefix}")(x).flatten(1)
+
+    def peak(self, search_tokens: torch.Tensor, window: torch.Tensor) -> HeadPeak:
+        """The score map and the box at the peak of ``window * score_map`` (the tracker's cal_bbox)."""
+        x = self._grid(search_tokens)
+        score_map = _clamped_sigmoid(self._run("ctr", x))
+        batch, channels, size, _ = x.shape
+        index = (score_map * window).flatten(1).argmax(dim=1)
+        index_y = torch.div(index, size, rounding_mode="floor")
+        index_x = index % size
+        r = RECEPTIVE_RADIUS
+        taps = torch.arange(-r, r + 1, device=x.device)
+        rows, cols = index_y[:, None] + taps, index_x[:, None] + taps          # grid coordinates
+        padded = F.pad(x, (r, r, r, r))
+        row_index = (rows + r)[:, None, :, None].expand(batch, channels, 2 * r + 1, size + 2 * r)
+        window_x = padded.gather(2, row_index)
+        col_index = (cols + r)[:, None, None, :].expand(batch, channels, 2 * r + 1, 2 * r + 1)
+        window_x = window_x.gather(3, col_index)
+        size_at_peak = _clamped_sigmoid(self._run_at("size", window_x, rows, cols))
+        offset_at_peak = self._run_at("offset", window_x, rows, cols)
+        box = torch.cat([(index_x.to(offset_at_peak.dtype)[:, None] + offset_at_peak[:, :1]) / size,
+                         (index_y.to(offset_at_peak.dtype)[:, None] + offset_at_peak[:, 1:]) / size,
+                         size_at_peak], dim=1)
+        return HeadPeak(score_map, box)
+
+    def forward(self, search_tokens: torch.Tensor) -> dict[str, torch.Tensor]:
+        batch = search_tokens.shape[0]
+        x = self._grid(search_tokens)
         score_map = _clamped_sigmoid(self._run("ctr", x))
         size_map = _clamped_sigmoid(self._run("size", x))
         offset_map = self._run("offset", x)

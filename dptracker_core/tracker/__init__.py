@@ -1,7 +1,7 @@
 """The DPTracker per-frame tracker and its inference backends."""
-from .backends import HeadMaps, InferenceBackend, TorchBackend
+from .backends import InferenceBackend, TorchBackend
 from .tracker import (Tracker, TrackerConfig, TrackerInputError, TrackerNotInitializedError, TrackResult,
                       TrackState)
 
-__all__ = ["HeadMaps", "InferenceBackend", "TorchBackend", "Tracker", "TrackerConfig", "TrackerInputError",
+__all__ = ["InferenceBackend", "TorchBackend", "Tracker", "TrackerConfig", "TrackerInputError",
            "TrackerNotInitializedError", "TrackResult", "TrackState"]

@@ -2,26 +2,23 @@
 
 A backend turns the normalised template crop into whatever it keeps for the
 track (``encode_template``) and, per frame, the normalised search crop into the
-head's three maps (``predict``). The post-processing stays in the tracker, so
-every backend shares it exactly.
+score map and the box at the peak of the Hann-windowed score map (``predict``).
+Mapping that box back to the
+image stays in the tracker, so every backend shares it exactly.
 """
 from __future__ import annotations
 
 import copy
-from typing import NamedTuple, Protocol
+from typing import Protocol
 
 import numpy as np
 import torch
 
 from ..model import DPTracker
+from ..model.head import HeadPeak
+from .preprocessing import hann_window
 
 PRECISIONS = {"fp32": None, "fp16": torch.float16, "bf16": torch.bfloat16}
-
-
-class HeadMaps(NamedTuple):
-    score_map: torch.Tensor   # (1, 1, 16, 16)
-    size_map: torch.Tensor    # (1, 2, 16, 16)
-    offset_map: torch.Tensor  # (1, 2, 16, 16)
 
 
 class InferenceBackend(Protocol):
@@ -31,7 +28,7 @@ class InferenceBackend(Protocol):
 
     def encode_template(self, template: torch.Tensor) -> object: ...
 
-    def predict(self, template: object, search: torch.Tensor, ce_template_mask: torch.Tensor | None) -> HeadMaps: ...
+    def predict(self, template: object, search: torch.Tensor, ce_template_mask: torch.Tensor | None) -> HeadPeak: ...
 
 
 class TorchBackend:
@@ -54,6 +51,7 @@ class TorchBackend:
             model = copy.deepcopy(model).to(self.dtype)
         self.model = model.eval().to(device)
         self.device = torch.device(device)
+        self.window = hann_window(model.config.search_grid).to(self.device, self.dtype)
         self.precision = precision
 
     def ce_template_mask(self):
@@ -66,8 +64,8 @@ class TorchBackend:
     def predict(self, template, search, ce_template_mask):
         with torch.inference_mode():
             mask = ce_template_mask.to(self.device) if ce_template_mask is not None else None
-            out = self.model.track(template, search.to(self.device, self.dtype), mask)
-        return HeadMaps(*(out[k].float().cpu() for k in ("score_map", "size_map", "offset_map")))
+            out = self.model.track_peak(template, search.to(self.device, self.dtype), self.window, mask)
+        return HeadPeak(*(t.float().cpu() for t in out))
 
 
 class GraphBackend:
@@ -92,7 +90,7 @@ class GraphBackend:
 
     def predict(self, template, search, ce_template_mask):
         outputs = self._run_search([*template, search.numpy()])
-        return HeadMaps(*(torch.from_numpy(np.asarray(o, dtype=np.float32)) for o in outputs))
+        return HeadPeak(*(torch.from_numpy(np.asarray(o, dtype=np.float32)) for o in outputs))
 
 
 class OnnxRuntimeBackend(GraphBackend):

@@ -19,7 +19,6 @@ import numpy as np
 import torch
 
 from ..model import DPTracker, build_model, load_checkpoint
-from ..model.head import box_at_peak
 from .backends import InferenceBackend, TorchBackend
 from .registry import create_backend
 from .preprocessing import clip_box, hann_window, map_box_back, normalize, sample_target
@@ -156,10 +155,9 @@ class Tracker:
         self._check_image(image)
         height, width = image.shape[:2]
         crop = sample_target(image, self.state, self._search_factor(), self.config.search_size)
-        maps = self.backend.predict(self._template, self.network_input(crop.patch), self._ce_mask)
-        response = self.window * maps.score_map
-        box = box_at_peak(response, maps.size_map, maps.offset_map)
-        pred_box = (box.view(-1, 4).mean(dim=0) * self.config.search_size / crop.resize_factor).tolist()
+        peak = self.backend.predict(self._template, self.network_input(crop.patch), self._ce_mask)
+        response = self.window * peak.score_map
+        pred_box = (peak.box.view(-1, 4).mean(dim=0) * self.config.search_size / crop.resize_factor).tolist()
         self.state = clip_box(map_box_back(self.state, pred_box, self.config.search_size, crop.resize_factor),
                               height, width, margin=self.config.clip_margin)
         score = float(response.max())
