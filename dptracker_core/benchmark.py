@@ -72,7 +72,7 @@ class BenchResult:
 
 
 def _write_sequence(directory: pathlib.Path, num_frames: int, seed: int) -> np.ndarray:
-    from .data.synthetic import NightSequenceConfig, generate_sequence
+    from .synthetic import NightSequenceConfig, generate_sequence
 
     sequence = generate_sequence(NightSequenceConfig(width=640, height=480, num_frames=num_frames, seed=seed))
     for i in range(num_frames):
@@ -155,7 +155,7 @@ def _forward_error(tracker, image, box, checkpoint, variant) -> float:
     """Largest difference of the head maps from torch fp32 on the first search crop."""
     from .model import build_model, load_checkpoint
     from .tracker.backends import TorchBackend
-    from .tracker.preprocessing import sample_target
+    from .tracker.crop import sample_target
 
     model = build_model(variant, mine=False)
     load_checkpoint(model, checkpoint)

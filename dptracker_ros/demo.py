@@ -31,7 +31,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
 
 from dptracker_core.assets import bundled_checkpoint
-from dptracker_core.data.synthetic import NightSequenceConfig, generate_sequence
+from dptracker_core.synthetic import NightSequenceConfig, generate_sequence
 from dptracker_core.eval.metrics import sequence_curves
 from dptracker_core.model import CheckpointError, build_model, load_checkpoint
 from dptracker_interfaces.msg import Track

@@ -26,7 +26,7 @@ from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import Image
 from std_msgs.msg import Header
 
-from dptracker_core.eval.boxes import read_boxes
+from dptracker_core.box_files import read_boxes
 from dptracker_interfaces.msg import Track
 from dptracker_interfaces.srv import InitTrack
 

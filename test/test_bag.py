@@ -4,7 +4,7 @@ import time
 
 import pytest
 
-from test_node_helpers import NodeProcess, RosPeer, moving_block_frame, tiny_checkpoint  # noqa: F401
+from node_harness import NodeProcess, RosPeer, moving_block_frame, tiny_checkpoint  # noqa: F401
 
 pytestmark = pytest.mark.ros
 # The tests wait for each frame's Track: best-effort images may be lost on a loaded machine.

@@ -9,7 +9,7 @@ from dptracker_core.data.datasets import SequenceInfo, SyntheticNightDataset, Tr
 from dptracker_core.data.pairs import (IMAGENET_MEAN, IMAGENET_STD, CropConfig, ProcessingConfig, SamplingConfig,
                                        TrackingPairDataset, crop_around, gaussian_heatmap, gaussian_radius,
                                        process_pair, sample_causal_pair, worker_seed)
-from dptracker_core.data.synthetic import NightSequenceConfig
+from dptracker_core.synthetic import NightSequenceConfig
 
 NO_RANDOM_AUGMENTATION = ProcessingConfig(
     template=CropConfig(factor=2.0, size=128, center_jitter=0.0, scale_jitter=0.0),

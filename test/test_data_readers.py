@@ -8,7 +8,7 @@ import pytest
 
 from dptracker_core.data.datasets import (Bdd100k, Coco, DatasetError, ExDark, Got10k, LaSOT, Shift,
                                           SyntheticNightDataset, TrackingNet, build_dataset)
-from dptracker_core.data.synthetic import NightSequenceConfig
+from dptracker_core.synthetic import NightSequenceConfig
 
 BOXES = np.array([[10, 12, 20, 16], [11, 12, 20, 16], [0, 0, 0, 0], [13, 14, 18, 15]], np.float32)
 

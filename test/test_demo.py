@@ -9,7 +9,7 @@ from dptracker_core.model import build_model, load_checkpoint
 from dptracker_core.tracker import Tracker
 from dptracker_ros.bag_report import read_bag
 from dptracker_ros.demo import read_clip
-from test_node_helpers import tiny_checkpoint  # noqa: F401  (fixture)
+from node_harness import tiny_checkpoint  # noqa: F401  (fixture)
 
 pytestmark = pytest.mark.ros
 

@@ -7,7 +7,7 @@ import pytest
 from fixtures.eval.synthetic_benchmark import drifting_boxes, write_box_file, write_frames, write_uav_benchmark
 
 from dptracker_core.eval.attributes import AttributeFileError
-from dptracker_core.eval.boxes import BoxFileError, read_boxes
+from dptracker_core.box_files import BoxFileError, read_boxes
 from dptracker_core.eval.datasets import DatasetError, read_benchmark
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from fixtures.eval.synthetic_benchmark import drifting_boxes, write_uav_benchmark
 
-from dptracker_core.eval.boxes import read_boxes
+from dptracker_core.box_files import read_boxes
 from dptracker_core.eval.cli import build_parser, main, run_command
 from dptracker_core.eval.datasets import read_benchmark
 from dptracker_core.eval.runner import run_benchmark

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from test_node_helpers import TARGET_BOX, NodeProcess, RosPeer, moving_block_frame, tiny_checkpoint  # noqa: F401
+from node_harness import TARGET_BOX, NodeProcess, RosPeer, moving_block_frame, tiny_checkpoint  # noqa: F401
 
 pytestmark = pytest.mark.ros
 

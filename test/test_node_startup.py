@@ -1,7 +1,7 @@
 """dptracker-node at start: bad checkpoints stop it with one line; a bad bag path and no frames do not."""
 import pytest
 
-from test_node_helpers import NodeProcess, RosPeer, moving_block_frame, tiny_checkpoint  # noqa: F401
+from node_harness import NodeProcess, RosPeer, moving_block_frame, tiny_checkpoint  # noqa: F401
 
 pytestmark = pytest.mark.ros
 

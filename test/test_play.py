@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from test_node_helpers import NodeProcess, tiny_checkpoint  # noqa: F401
+from node_harness import NodeProcess, tiny_checkpoint  # noqa: F401
 
 from dptracker_ros.play import PlayError, read_frames
 
@@ -21,7 +21,7 @@ FRAMES = 8
 @pytest.fixture(scope="module")
 def night_sequence(tmp_path_factory):
     """A UAVDark135-style folder (data_seq/<name>/*.jpg, anno/<name>.txt) of a synthetic night sequence."""
-    synthetic = pytest.importorskip("dptracker_core.data.synthetic")
+    synthetic = pytest.importorskip("dptracker_core.synthetic")
     root = tmp_path_factory.mktemp("uavdark")
     sequence = synthetic.NightSequence(synthetic.NightSequenceConfig(num_frames=FRAMES, seed=3))
     synthetic.write_uavdark_layout(root, [sequence])

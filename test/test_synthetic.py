@@ -3,7 +3,7 @@ import cv2
 import numpy as np
 import pytest
 
-from dptracker_core.data.synthetic import NightSequenceConfig, generate_sequence, write_uavdark_layout
+from dptracker_core.synthetic import NightSequenceConfig, generate_sequence, write_uavdark_layout
 
 SMALL = NightSequenceConfig(width=320, height=240, num_frames=24, seed=3, target_size=(16.0, 48.0))
 

@@ -9,7 +9,7 @@ from dptracker_core.images import read_rgb
 from dptracker_core.model import build_model
 from dptracker_core.tracker import (Tracker, TrackerConfig, TrackerInputError, TrackerNotInitializedError,
                                     TrackState)
-from dptracker_core.tracker.preprocessing import sample_target
+from dptracker_core.tracker.crop import sample_target
 from reference_data import filled_state_dict, reference_path
 
 

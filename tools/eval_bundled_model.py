@@ -66,7 +66,7 @@ class BaselineFactory:
 
 
 def write_sequences(root: Path, num_frames: int) -> Path:
-    from dptracker_core.data.synthetic import NightSequence, NightSequenceConfig, write_uavdark_layout
+    from dptracker_core.synthetic import NightSequence, NightSequenceConfig, write_uavdark_layout
     anno = root / "anno"
     if anno.is_dir() and len(list(anno.glob("*.txt"))) == len(HELD_OUT_SEEDS):
         return root

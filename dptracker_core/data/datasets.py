@@ -21,9 +21,9 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from ..eval.boxes import BoxFileError, read_boxes
+from ..box_files import BoxFileError, read_boxes
 from ..images import read_rgb as read_image
-from .synthetic import NightSequence, NightSequenceConfig
+from ..synthetic import NightSequence, NightSequenceConfig
 
 
 class DatasetError(Exception):

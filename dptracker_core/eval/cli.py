@@ -14,7 +14,7 @@ from pathlib import Path
 
 from ..model import CheckpointError
 from .attributes import AttributeFileError
-from .boxes import BoxFileError
+from ..box_files import BoxFileError
 from .datasets import DatasetError, benchmark_layout, read_benchmark
 from .report import markdown_table, write_report
 from .results import MissingResultError, ResultFileError

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from .attributes import read_benchmark_attributes
-from .boxes import read_boxes
+from ..box_files import read_boxes
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 GROUNDTRUTH_NAMES = ("groundtruth.txt", "groundtruth_rect.txt")

@@ -12,7 +12,7 @@ by the DPTracker authors' pytracking-based code); pass the innermost folder.
 
 from pathlib import Path
 
-from .boxes import count_lines, read_boxes
+from ..box_files import count_lines, read_boxes
 
 
 class MissingResultError(FileNotFoundError):

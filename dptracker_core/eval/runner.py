@@ -19,7 +19,7 @@ import numpy as np
 from tqdm import tqdm
 
 from ..images import read_rgb
-from .boxes import write_boxes
+from ..box_files import write_boxes
 from .results import is_complete, result_path, time_path
 
 

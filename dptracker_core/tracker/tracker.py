@@ -22,7 +22,7 @@ from ..model import DPTracker, build_model, load_checkpoint
 from ..model.head import box_at_peak
 from .backends import InferenceBackend, TorchBackend
 from .registry import create_backend
-from .preprocessing import clip_box, hann_window, map_box_back, normalize, sample_target
+from .crop import clip_box, hann_window, map_box_back, normalize, sample_target
 
 
 class TrackerInputError(ValueError):

@@ -173,7 +173,7 @@ class PrerenderedDataset(TrackingDataset):
 
 
 def build_pair_dataset(config: Config, log=None) -> TrackingPairDataset:
-    from ..data.synthetic import NightSequenceConfig
+    from ..synthetic import NightSequenceConfig
     datasets, weights = [], []
     for entry in config.data.datasets:
         options = dict(entry.options)
