@@ -71,19 +71,21 @@ class BenchResult:
     x_csrt: float | None = None
 
 
-def _write_sequence(directory: pathlib.Path, num_frames: int, seed: int) -> np.ndarray:
-    from .synthetic import NightSequenceConfig, generate_sequence
+GROUND_TRUTH_FILE = "groundtruth.txt"
+
+
+def _write_sequence(directory: pathlib.Path, num_frames: int, seed: int) -> None:
+    from .synthetic import NightSequenceConfig, generate_sequence, write_clip
 
     sequence = generate_sequence(NightSequenceConfig(width=640, height=480, num_frames=num_frames, seed=seed))
-    for i in range(num_frames):
-        np.save(directory / f"{i:05d}.npy", sequence.frame(i))
-    np.save(directory / "boxes.npy", sequence.boxes)
-    return sequence.boxes
+    write_clip(directory, sequence, directory / GROUND_TRUTH_FILE)
 
 
 def _frames(directory: pathlib.Path):
-    for path in sorted(directory.glob("[0-9]*.npy")):
-        yield np.load(path)
+    from .images import read_rgb
+
+    for path in sorted(directory.glob("[0-9]*.png")):
+        yield read_rgb(path)
 
 
 def _accuracy(boxes: np.ndarray, ground_truth: np.ndarray) -> tuple[float, float]:
@@ -102,43 +104,34 @@ def _peak_rss_mb() -> float:
     raise RuntimeError("no VmHWM in /proc/self/status")
 
 
-def _opencv_tracker(kind: str):
-    import cv2
-
-    return {"csrt": cv2.TrackerCSRT_create, "kcf": cv2.TrackerKCF_create}[kind]()
-
-
 def _run_config(spec: str, directory: str, checkpoints: dict, threads: int, queue) -> None:
     """Child process: track the whole sequence with one configuration."""
     import cv2
 
+    from .box_files import read_boxes
+
     cv2.setNumThreads(threads)
     directory = pathlib.Path(directory)
-    ground_truth = np.load(directory / "boxes.npy")
+    ground_truth = read_boxes(directory / GROUND_TRUTH_FILE)
     frames = _frames(directory)
     first = next(frames)
     config = BenchConfig(spec)
     if config.is_opencv:
-        tracker = _opencv_tracker(config.parts[1])
-        tracker.init(cv2.cvtColor(first, cv2.COLOR_RGB2BGR), tuple(int(round(v)) for v in ground_truth[0]))
+        from .baselines import OpenCVTracker
 
-        def step(image):
-            _, box = tracker.update(cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
-            return box
+        tracker = OpenCVTracker(config.parts[1])
     else:
-        from .tracker import Tracker
+        from .tracker import Tracker, set_torch_threads
 
+        set_torch_threads(threads)
         tracker = Tracker.from_checkpoint(checkpoints[config.variant], variant=config.variant,
                                           backend=config.parts[1], device=config.device,
                                           precision=config.precision, num_threads=threads)
-        tracker.initialize(first, ground_truth[0])
-
-        def step(image):
-            return tracker.track(image).box
+    tracker.initialize(first, ground_truth[0])
     times, boxes = [], [list(ground_truth[0])]
     for image in frames:
         start = time.perf_counter()
-        boxes.append(list(step(image)))
+        boxes.append(list(tracker.track(image).box))
         times.append((time.perf_counter() - start) * 1000)
     boxes = np.array(boxes, dtype=np.float64)
     success, precision = _accuracy(boxes, ground_truth)
@@ -160,8 +153,9 @@ def _forward_error(tracker, image, box, checkpoint, variant) -> float:
     model = build_model(variant, mine=False)
     load_checkpoint(model, checkpoint)
     reference = TorchBackend(model)
-    search = tracker.network_input(sample_target(image, box, 4.0, 256).patch)
-    template = tracker.network_input(sample_target(image, box, 2.0, 128).patch)
+    config = tracker.config
+    search = tracker.network_input(sample_target(image, box, config.search_factor, config.search_size).patch)
+    template = tracker.network_input(sample_target(image, box, config.template_factor, config.template_size).patch)
     ours = tracker.backend.predict(tracker.backend.encode_template(template), search, tracker.backend.ce_template_mask())
     ref = reference.predict(reference.encode_template(template), search, reference.ce_template_mask())
     return float(max((a - b).abs().max() for a, b in zip(ours, ref)))

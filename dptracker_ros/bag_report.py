@@ -19,10 +19,10 @@ from rosbags.rosbag2.errors import ReaderError
 
 from .conversions import stamp_to_ns
 from .recorder import dptracker_typestore
+from .topics import STATE_NAMES
 
 TRACK_TOPIC = "/dptracker/track"
 ERROR_TOPIC = "/dptracker/error"
-STATE_NAMES = ("IDLE", "TRACKING", "LOST")
 
 
 @dataclass
@@ -72,7 +72,7 @@ def summarize(contents: BagContents, cle_threshold: float) -> dict:
         "frames": int(len(contents.stamps_ns)),
         "frames_tracked": int(tracking.sum()),
         "tracks": sorted(int(t) for t in set(contents.track_ids[tracking].tolist())),
-        "frames_by_state": {name: int((contents.states == value).sum()) for value, name in enumerate(STATE_NAMES)},
+        "frames_by_state": {name: int((contents.states == value).sum()) for value, name in STATE_NAMES.items()},
         "frames_with_ground_truth": int(measured.sum()),
         "cle_threshold_px": cle_threshold,
         "cle_mean_px": finite_or_none(float(cle.mean())) if len(cle) else None,

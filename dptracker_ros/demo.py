@@ -31,7 +31,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
 
 from dptracker_core.assets import bundled_checkpoint
-from dptracker_core.synthetic import NightSequenceConfig, generate_sequence
+from dptracker_core.box_files import read_boxes
+from dptracker_core.synthetic import NightSequenceConfig, generate_sequence, write_clip
 from dptracker_core.eval.metrics import sequence_curves
 from dptracker_core.model import CheckpointError, build_model, load_checkpoint
 from dptracker_interfaces.msg import Track
@@ -62,12 +63,8 @@ def check_model(checkpoint: Path) -> None:
 
 def write_synthetic_clip(directory: Path, frames: int, seed: int) -> Path:
     """A night flight from the generator as PNG frames (lossless) plus its ground truth."""
-    directory.mkdir(parents=True, exist_ok=True)
     sequence = generate_sequence(NightSequenceConfig(width=640, height=480, num_frames=frames, seed=seed))
-    for index, frame in enumerate(sequence):
-        cv2.imwrite(str(directory / f"{index + 1:05d}.png"), cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
-    np.savetxt(directory / GROUND_TRUTH_FILE, sequence.boxes, fmt="%.3f", delimiter=",")
-    return directory
+    return write_clip(directory, sequence, directory / GROUND_TRUTH_FILE)
 
 
 def read_clip(source: Path) -> list[np.ndarray]:
@@ -259,7 +256,7 @@ def main(argv: list[str] | None = None) -> int:
         monitor, bag = run_mission(source, ground_truth, args.box, args.checkpoint, args.out, args.rate)
         if bag_report.main([str(bag), "--out", str(args.out / "report")]) != 0:
             raise DemoError(f"the bag report of {bag} failed")
-        truth = np.loadtxt(ground_truth, delimiter=",", ndmin=2) if ground_truth else None
+        truth = read_boxes(ground_truth) if ground_truth else None
         summary = summarize(monitor, truth, bag, args.out / "report")
         frames = read_clip(source)
         if len(monitor.image_stamps) != len(frames):

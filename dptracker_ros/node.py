@@ -30,7 +30,7 @@ from std_srvs.srv import Trigger
 
 from dptracker_core.assets import bundled_checkpoint
 from dptracker_core.model import CheckpointError
-from dptracker_core.tracker import Tracker, TrackerConfig, TrackerInputError, TrackState
+from dptracker_core.tracker import Tracker, TrackerConfig, TrackerInputError, TrackState, set_torch_threads
 from dptracker_interfaces.msg import Track, TrackError
 from dptracker_interfaces.srv import InitTrack
 
@@ -38,15 +38,13 @@ from .conversions import ImageConversionError, compressed_to_frame, frame_to_ima
 from .parameters import IMAGE_QOS, PARAMETERS
 from .recorder import BagRecorder, RecordingError
 from .statistics import GroundTruthMatcher, Prediction, TrackStatistics, box_error
+from .topics import GROUND_TRUTH_QOS, STATE_NAMES
 
 NODE_NAME = "dptracker"
 INPUT_ERROR_HOLD_S = 5.0        # diagnostics stay ERROR this long after a bad frame
 LOG_REPEAT_S = 30.0             # the same error message is logged at most this often
-STATE_NAMES = {state.value: state.name for state in TrackState}
 
 TRACK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-# Ground truth comes in bursts from players; it must not be lost, so reliable with room.
-GROUND_TRUTH_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 # REP-2003: publishers of images use reliable (system default) QoS; keep one, the newest.
 DEBUG_IMAGE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 RELIABLE_IMAGE_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
@@ -108,6 +106,7 @@ class TrackerNode(Node):
         self.add_post_set_parameters_callback(self._on_parameters_set)
 
         checkpoint = resolve_checkpoint(self._params["checkpoint"], self._params["variant"])
+        set_torch_threads(self._params["num_threads"])
         self.tracker = Tracker.from_checkpoint(
             checkpoint, variant=self._params["variant"], backend=self._params["backend"],
             device=self._params["device"], precision=self._params["precision"],
@@ -304,9 +303,8 @@ class TrackerNode(Node):
             self._answer(init, False, f"frame {init.frame.stamp_ns} ns is unusable: {self._last_input_error[1]}",
                          0)
             return
-        self.tracker.color = converted.color
         try:
-            self.tracker.initialize(converted.image, init.box)
+            self.tracker.initialize(converted.image, init.box, color=converted.color)
         except TrackerInputError as error:
             self._answer(init, False, f"box refused: {error}", 0)
             return
@@ -342,10 +340,9 @@ class TrackerNode(Node):
         if not track_id:
             self._publish_track(frame, converted, 0, TrackState.IDLE, (0.0, 0.0, 0.0, 0.0), 0.0, None, waited_s)
             return
-        self.tracker.color = converted.color
         started = time.perf_counter()
         try:
-            result = self.tracker.track(converted.image)
+            result = self.tracker.track(converted.image, color=converted.color)
         except TrackerInputError as error:
             self._report_input_error(f"track {track_id} ended: {error}")
             with self._cond:

@@ -31,10 +31,10 @@ from dptracker_interfaces.msg import Track
 from dptracker_interfaces.srv import InitTrack
 
 from .conversions import frame_to_image
+from .topics import GROUND_TRUTH_QOS
 
 IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff"}
 RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-GROUND_TRUTH_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 
 
 class PlayError(RuntimeError):

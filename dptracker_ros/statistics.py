@@ -8,7 +8,7 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
-from dptracker_core.eval.metrics import box_centers, overlap_ratio
+from dptracker_core.geometry import cle, overlap_ratio
 
 Box = Sequence[float]   # x, y, w, h in pixels
 
@@ -20,12 +20,9 @@ class BoxError(NamedTuple):
 
 
 def box_error(predicted: Box, ground_truth: Box, cle_threshold: float) -> BoxError:
-    """CLE and IoU as the evaluation toolkit computes them (pysot conventions)."""
-    predicted = np.asarray([predicted], dtype=np.float64)
-    ground_truth = np.asarray([ground_truth], dtype=np.float64)
-    cle = float(np.linalg.norm(box_centers(predicted) - box_centers(ground_truth)))
-    iou = float(overlap_ratio(ground_truth, predicted)[0])
-    return BoxError(cle, iou, cle <= cle_threshold)
+    """One frame's CLE and IoU, the numbers the evaluation toolkit computes (``dptracker_core.geometry``)."""
+    distance = float(cle(predicted, ground_truth)[0])
+    return BoxError(distance, float(overlap_ratio(ground_truth, predicted)[0]), distance <= cle_threshold)
 
 
 def percentile_ms(samples, q: float) -> float:

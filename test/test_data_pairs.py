@@ -6,10 +6,12 @@ import pytest
 import torch
 
 from dptracker_core.data.datasets import SequenceInfo, SyntheticNightDataset, TrackingDataset
-from dptracker_core.data.pairs import (IMAGENET_MEAN, IMAGENET_STD, CropConfig, ProcessingConfig, SamplingConfig,
+from dptracker_core.data.pairs import (CropConfig, ProcessingConfig, SamplingConfig,
                                        TrackingPairDataset, crop_around, gaussian_heatmap, gaussian_radius,
                                        process_pair, sample_causal_pair, worker_seed)
 from dptracker_core.synthetic import NightSequenceConfig
+from dptracker_core.tracker import TrackerConfig
+from dptracker_core.tracker.crop import IMAGENET_MEAN, IMAGENET_STD, sample_target
 
 NO_RANDOM_AUGMENTATION = ProcessingConfig(
     template=CropConfig(factor=2.0, size=128, center_jitter=0.0, scale_jitter=0.0),
@@ -38,7 +40,7 @@ class StillImages(TrackingDataset):
 
 
 def denormalize(image: torch.Tensor) -> np.ndarray:
-    return (image.numpy().transpose(1, 2, 0) * IMAGENET_STD + IMAGENET_MEAN) * 255
+    return (image.numpy().transpose(1, 2, 0) * np.array(IMAGENET_STD) + np.array(IMAGENET_MEAN)) * 255
 
 
 def test_causal_pairs_are_visible_ordered_and_within_the_gap():
@@ -66,6 +68,23 @@ def test_crop_maps_the_box_onto_the_target_and_pads_with_zeros():
     assert cols.min() == pytest.approx(mapped[0], abs=1.5) and cols.max() + 1 == pytest.approx(mapped[0] + mapped[2], abs=1.5)
     assert rows.min() == pytest.approx(mapped[1], abs=1.5) and rows.max() + 1 == pytest.approx(mapped[1] + mapped[3], abs=1.5)
     assert (crop[:, : int(-origin[0] * scale) - 1] == 0).all()   # left of the image: zero padding
+
+
+def test_training_crops_are_the_trackers_crops_of_the_same_box():
+    """The defaults are the tracker's factors and sizes, and a pair without augmentation shows the
+    network the very pixels the tracker's crop of the same box gives (borders included)."""
+    tracker = TrackerConfig()
+    defaults = ProcessingConfig()
+    assert (defaults.template.factor, defaults.template.size) == (tracker.template_factor, tracker.template_size)
+    assert (defaults.search.factor, defaults.search.size) == (tracker.search_factor, tracker.search_size)
+    rng = np.random.default_rng(4)
+    image = rng.integers(0, 256, (120, 160, 3), dtype=np.uint8)
+    for box in ([60.3, 40.7, 24.2, 18.9], [2.0, 3.0, 30.0, 20.0], [130.0, 95.0, 28.0, 24.0]):
+        boxes = np.array([box, box])
+        sample = process_pair([image, image], boxes, NO_RANDOM_AUGMENTATION, np.random.default_rng(0))
+        for role, crop in (("template", NO_RANDOM_AUGMENTATION.template), ("search", NO_RANDOM_AUGMENTATION.search)):
+            expected = sample_target(image, box, crop.factor, crop.size).patch
+            np.testing.assert_allclose(denormalize(sample[f"{role}_images"]), expected, rtol=0, atol=1e-3)
 
 
 def test_cornernet_radius_and_heatmap_match_hand_computation():

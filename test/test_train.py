@@ -78,16 +78,38 @@ def test_prompt_mode_trains_exactly_the_official_prompt_parameters():
     frozen = [n for n, p in net.named_parameters() if not p.requires_grad]
     assert any("active_score_module" in n for n in frozen) and any(n.startswith("global_stat_x.") for n in frozen)
     assert any(n.startswith("box_head.") for n in frozen) and "backbone.patch_embed.proj.weight" in frozen
-    set_train_mode(net, "prompt")
+    set_train_mode(net, "prompt")   # as the official trainer: the whole network in training mode
+    assert all(module.training for module in net.modules())
+    set_train_mode(net, "prompt", frozen_modules_eval=True)
     assert net.backbone.training and net.backbone.view_prompter.training
     assert not net.box_head.training and not net.global_stat_x.training
 
 
+def head_batchnorm_statistics(net) -> dict[str, torch.Tensor]:
+    return {k: v.clone() for k, v in net.box_head.state_dict().items() if "running_" in k}
+
+
+@pytest.mark.parametrize("frozen_modules_eval", [False, True], ids=["official", "frozen_eval"])
+def test_prompt_step_moves_the_frozen_head_statistics_as_the_official_trainer(tmp_path, frozen_modules_eval):
+    config = load_config(tiny_config(tmp_path, mode="prompt", train={"frozen_modules_eval": frozen_modules_eval}))
+    trainer = Trainer(config)
+    before = head_batchnorm_statistics(trainer.net)
+    assert before, "the head has no BatchNorm"
+    set_train_mode(trainer.net, "prompt", config.train.frozen_modules_eval)
+    trainer.train_step(torch.utils.data.default_collate([trainer.dataset[0], trainer.dataset[1]]))
+    after = head_batchnorm_statistics(trainer.net)
+    moved = {k for k in before if not torch.equal(before[k], after[k])}
+    if frozen_modules_eval:
+        assert not moved, f"frozen head BatchNorm statistics moved: {sorted(moved)}"
+    else:
+        assert moved == set(before), f"head BatchNorm statistics that did not follow the batch: {set(before) - moved}"
+
+
 def test_one_prompt_step_changes_only_prompt_parameters(tmp_path):
-    config = load_config(tiny_config(tmp_path, mode="prompt"))
+    config = load_config(tiny_config(tmp_path, mode="prompt", train={"frozen_modules_eval": True}))
     trainer = Trainer(config)
     before = {k: v.clone() for k, v in trainer.net.state_dict().items()}
-    set_train_mode(trainer.net, "prompt")
+    set_train_mode(trainer.net, "prompt", config.train.frozen_modules_eval)
     batch = torch.utils.data.default_collate([trainer.dataset[0], trainer.dataset[1]])
     status = trainer.train_step(batch)
     assert torch.isfinite(torch.tensor(status["loss/total"]))

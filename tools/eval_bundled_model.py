@@ -15,46 +15,10 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
-
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 HELD_OUT_SEEDS = range(90000, 90020)
-
-
-@dataclass
-class Result:
-    box: tuple
-
-
-class OpenCVTracker:
-    """CSRT or KCF behind the tracker API (RGB in; a fresh OpenCV tracker per initialize)."""
-
-    def __init__(self, kind: str):
-        self.kind = kind
-        self.box = None
-
-    def initialize(self, image, box):
-        self.tracker = {"csrt": cv2.TrackerCSRT_create, "kcf": cv2.TrackerKCF_create}[self.kind]()
-        self.box = tuple(float(v) for v in box)
-        self.tracker.init(cv2.cvtColor(image, cv2.COLOR_RGB2BGR), tuple(int(round(v)) for v in box))
-
-    def track(self, image):
-        ok, box = self.tracker.update(cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
-        if ok:   # on failure the last box is kept
-            self.box = tuple(float(v) for v in box)
-        return Result(self.box)
-
-
-class StaticBox:
-    """The first box, forever."""
-
-    def initialize(self, image, box):
-        self.box = tuple(float(v) for v in box)
-
-    def track(self, image):
-        return Result(self.box)
 
 
 @dataclass(frozen=True)
@@ -62,6 +26,8 @@ class BaselineFactory:
     kind: str
 
     def __call__(self):
+        from dptracker_core.baselines import OpenCVTracker, StaticBox
+
         return StaticBox() if self.kind == "static" else OpenCVTracker(self.kind)
 
 

@@ -13,15 +13,15 @@ from __future__ import annotations
 import configparser
 import json
 from abc import ABC, abstractmethod
-from collections import defaultdict
+from collections import OrderedDict, defaultdict
 from dataclasses import dataclass, replace
-from functools import lru_cache
 from pathlib import Path
 from typing import Iterable, Sequence
 
 import numpy as np
 
 from ..box_files import BoxFileError, read_boxes
+from ..geometry import xyxy_to_xywh
 from ..images import read_rgb as read_image
 from ..synthetic import NightSequence, NightSequenceConfig
 
@@ -82,6 +82,24 @@ def _names_from_file(path: Path, what: str) -> list[str]:
     return [line.strip() for line in _existing_file(path, what).read_text().splitlines() if line.strip()]
 
 
+class _Cache:
+    """A bounded least-recently-used cache owned by one dataset object: unlike ``lru_cache`` on a
+    method it is per instance (no instance is kept alive by its class) and pickles with it."""
+
+    def __init__(self, maxsize: int):
+        self.maxsize = maxsize
+        self._items: OrderedDict = OrderedDict()
+
+    def get(self, key, make):
+        if key in self._items:
+            self._items.move_to_end(key)
+            return self._items[key]
+        value = self._items[key] = make(key)
+        if len(self._items) > self.maxsize:
+            self._items.popitem(last=False)
+        return value
+
+
 class TrackingDataset(ABC):
     """Common interface of the training sets."""
 
@@ -124,12 +142,15 @@ class Got10k(TrackingDataset):
         for sequence in names:
             _existing_dir(self.root / sequence, "GOT-10k sequence")
         self._names = names
+        self._infos = _Cache(maxsize=4096)
 
     def sequence_names(self) -> list[str]:
         return self._names
 
-    @lru_cache(maxsize=4096)
     def sequence_info(self, seq_id: int) -> SequenceInfo:
+        return self._infos.get(seq_id, self._read_info)
+
+    def _read_info(self, seq_id: int) -> SequenceInfo:
         path = self.root / self._names[seq_id]
         boxes = _read_boxes(path / "groundtruth.txt", "GOT-10k")
         absent = _read_flags(path / "absence.label", "GOT-10k", len(boxes))
@@ -168,6 +189,7 @@ class LaSOT(TrackingDataset):
         for sequence in names:
             _existing_dir(self._path(sequence), "LaSOT sequence")
         self._names = names
+        self._infos = _Cache(maxsize=4096)
 
     def _path(self, sequence: str) -> Path:
         return self.root / sequence.rsplit("-", 1)[0] / sequence
@@ -175,8 +197,10 @@ class LaSOT(TrackingDataset):
     def sequence_names(self) -> list[str]:
         return self._names
 
-    @lru_cache(maxsize=4096)
     def sequence_info(self, seq_id: int) -> SequenceInfo:
+        return self._infos.get(seq_id, self._read_info)
+
+    def _read_info(self, seq_id: int) -> SequenceInfo:
         path = self._path(self._names[seq_id])
         boxes = _read_boxes(path / "groundtruth.txt", "LaSOT")
         occluded = _read_flags(path / "full_occlusion.txt", "LaSOT", len(boxes))
@@ -200,12 +224,15 @@ class TrackingNet(TrackingDataset):
             raise DatasetError(f"TrackingNet: no TRAIN_<k> chunk under {self.root}")
         self._names = [f"{chunk.name}/{anno.stem}" for chunk in chunk_dirs
                        for anno in sorted(_existing_dir(chunk / "anno", "TrackingNet").glob("*.txt"))]
+        self._infos = _Cache(maxsize=4096)
 
     def sequence_names(self) -> list[str]:
         return self._names
 
-    @lru_cache(maxsize=4096)
     def sequence_info(self, seq_id: int) -> SequenceInfo:
+        return self._infos.get(seq_id, self._read_info)
+
+    def _read_info(self, seq_id: int) -> SequenceInfo:
         chunk, video = self._names[seq_id].split("/")
         boxes = _read_boxes(self.root / chunk / "anno" / f"{video}.txt", "TrackingNet")
         return SequenceInfo(boxes, _valid(boxes))
@@ -268,8 +295,7 @@ def _load_json(path: Path, what: str):
 def _xyxy_to_xywh(box2d: dict | None) -> list[float] | None:
     if not box2d:
         return None
-    x1, y1, x2, y2 = (float(box2d[k]) for k in ("x1", "y1", "x2", "y2"))
-    return [x1, y1, x2 - x1, y2 - y1]
+    return xyxy_to_xywh([float(box2d[k]) for k in ("x1", "y1", "x2", "y2")])[0].tolist()
 
 
 class ImageObjects(TrackingDataset):
@@ -391,6 +417,7 @@ class SyntheticNightDataset(TrackingDataset):
         self.num_worlds = num_worlds
         self.template = sequence
         self.min_visible_fraction = min_visible_fraction
+        self._sequences = _Cache(maxsize=16)
 
     def sequence_names(self) -> list[str]:
         return [replace(self.template, seed=self.seed + k, name=None).sequence_name for k in range(self.num_sequences)]
@@ -398,8 +425,10 @@ class SyntheticNightDataset(TrackingDataset):
     def __len__(self) -> int:
         return self.num_sequences
 
-    @lru_cache(maxsize=16)
     def sequence(self, seq_id: int) -> NightSequence:
+        return self._sequences.get(seq_id, self._make_sequence)
+
+    def _make_sequence(self, seq_id: int) -> NightSequence:
         if not 0 <= seq_id < self.num_sequences:
             raise IndexError(f"synthetic sequence {seq_id} outside 0..{self.num_sequences - 1}")
         return NightSequence(replace(self.template, seed=self.seed + seq_id,

@@ -22,10 +22,9 @@ import cv2
 import numpy as np
 import torch
 
+from ..model.config import PATCH_SIZE, SEARCH_FACTOR, SEARCH_SIZE, TEMPLATE_FACTOR, TEMPLATE_SIZE
+from ..tracker.crop import normalize, sample_target
 from .datasets import TrackingDataset
-
-IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
-IMAGENET_STD = np.array([0.229, 0.224, 0.225], np.float32)
 
 
 @dataclass(frozen=True)
@@ -47,9 +46,9 @@ class CropConfig:
 
 @dataclass(frozen=True)
 class ProcessingConfig:
-    template: CropConfig = CropConfig(factor=2.0, size=128, center_jitter=0.0, scale_jitter=0.0)
-    search: CropConfig = CropConfig(factor=4.0, size=256, center_jitter=3.0, scale_jitter=0.25)
-    stride: int = 16                     # backbone stride: heatmap is search.size / stride square
+    template: CropConfig = CropConfig(factor=TEMPLATE_FACTOR, size=TEMPLATE_SIZE, center_jitter=0.0, scale_jitter=0.0)
+    search: CropConfig = CropConfig(factor=SEARCH_FACTOR, size=SEARCH_SIZE, center_jitter=3.0, scale_jitter=0.25)
+    stride: int = PATCH_SIZE             # backbone stride: heatmap is search.size / stride square
     heatmap_min_overlap: float = 0.7     # CornerNet radius
     grayscale_probability: float = 0.05
     brightness_jitter: float = 0.2
@@ -89,21 +88,20 @@ def jitter_box(box: np.ndarray, crop: CropConfig, rng: np.random.Generator) -> n
 
 
 def crop_around(image: np.ndarray, box: np.ndarray, factor: float, size: int) -> tuple[np.ndarray, np.ndarray, float] | None:
-    """Square crop of side ceil(sqrt(w*h) * factor) centred on `box`, zero-padded, resized to `size`.
+    """The tracker's crop (``tracker.crop.sample_target``, as the official trainer crops): a square of
+    side ceil(sqrt(w*h) * factor) centred on `box`, zero-padded, resized to `size`; None for a box too
+    small or not finite.
 
     Returns the crop, its origin (x1, y1) in the image and the resize factor; a point p of the
     image lands at (p - origin) * factor in the crop (continuous pixel-corner coordinates).
     """
-    crop_size = np.ceil(np.sqrt(box[2] * box[3]) * factor)
-    if not np.isfinite(crop_size) or crop_size < 1:
+    if not np.isfinite(box).all() or box[2] * box[3] <= 0:
         return None
-    origin = np.round(box[:2] + box[2:] / 2 - crop_size / 2)
-    scale = size / crop_size
-    # One affine warp does crop, zero padding and resize (same sampling grid as cv2.resize).
-    offset = (0.5 - origin) * scale - 0.5
-    warp = np.array([[scale, 0, offset[0]], [0, scale, offset[1]]])
-    crop = cv2.warpAffine(image, warp, (size, size), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-    return crop, origin, scale
+    try:
+        crop = sample_target(image, box, factor, size)
+    except ValueError:   # crop side below one pixel
+        return None
+    return crop.patch, np.array([crop.x1, crop.y1], np.float64), crop.resize_factor
 
 
 def shows_enough_image(origin: np.ndarray, scale: float, image_shape: tuple, size: int, stride: int) -> bool:
@@ -144,8 +142,8 @@ def gaussian_heatmap(box: np.ndarray, size: int, min_overlap: float = 0.7) -> np
 
 
 def to_normalized_tensor(image: np.ndarray, brightness: float) -> torch.Tensor:
-    scaled = np.clip(image.astype(np.float32) * (brightness / 255.0), 0.0, 1.0)
-    return torch.from_numpy(((scaled - IMAGENET_MEAN) / IMAGENET_STD).transpose(2, 0, 1).copy())
+    """Brightness-jittered (saturating at 255), then the tracker's normalisation; 3xHxW."""
+    return normalize(np.clip(image.astype(np.float32) * brightness, 0.0, 255.0))[0]
 
 
 def process_pair(frames: Sequence[np.ndarray], boxes: np.ndarray, config: ProcessingConfig,

@@ -2,13 +2,7 @@
 
 See ``datasets`` (layouts), ``attributes`` (attribute formats), ``metrics``
 (definitions and invalid-frame rules), ``runner`` and ``report``; the command
-line is ``dptracker-eval`` (``cli``).
+line is ``dptracker-eval`` (``cli``). This package file imports nothing, so that
+``eval.metrics`` stays light for the node: import the submodule you need
+(``report`` and ``plots`` bring matplotlib, ``runner`` tqdm and torch).
 """
-
-from .datasets import DatasetError, Sequence, read_benchmark
-from .metrics import Curves, mean_curves, sequence_curves
-from .report import write_report
-from .runner import run_benchmark
-
-__all__ = ["Curves", "DatasetError", "Sequence", "mean_curves", "read_benchmark", "run_benchmark",
-           "sequence_curves", "write_report"]

@@ -41,28 +41,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..geometry import box_centers, cle, overlap_ratio
+
 PRECISION_THRESHOLDS = np.arange(0, 51, 1)
 NORM_PRECISION_THRESHOLDS = np.arange(0, 51, 1) / 100
 SUCCESS_THRESHOLDS = np.arange(0, 1.05, 0.05)
 PRECISION_REPORT_INDEX = 20
 NORM_PRECISION_REPORT_INDEX = 20
-
-
-def box_centers(boxes):
-    return boxes[:, :2] + (boxes[:, 2:4] - 1) / 2
-
-
-def overlap_ratio(ground_truth, predicted):
-    """IoU of matching rows (``x+w`` as right edge, as pysot); empty predictions give 0."""
-    left = np.maximum(ground_truth[:, 0], predicted[:, 0])
-    right = np.minimum(ground_truth[:, 0] + ground_truth[:, 2], predicted[:, 0] + predicted[:, 2])
-    top = np.maximum(ground_truth[:, 1], predicted[:, 1])
-    bottom = np.minimum(ground_truth[:, 1] + ground_truth[:, 3], predicted[:, 1] + predicted[:, 3])
-    intersection = np.maximum(0, right - left) * np.maximum(0, bottom - top)
-    union = ground_truth[:, 2] * ground_truth[:, 3] + predicted[:, 2] * predicted[:, 3] - intersection
-    non_empty = (predicted[:, 2] > 0) & (predicted[:, 3] > 0)
-    iou = np.divide(intersection, union, out=np.zeros_like(intersection), where=non_empty)
-    return np.clip(iou, 0, 1)
 
 
 def _share_of_frames(passes, frame_count):
@@ -77,24 +62,22 @@ def success_curve(ground_truth, predicted):
     return _share_of_frames(iou[:, None] > SUCCESS_THRESHOLDS[None, :], len(ground_truth))
 
 
-def _center_error_curve(ground_truth_centers, predicted_centers, thresholds):
-    error = np.full(len(ground_truth_centers), -1.0)
-    valid = np.all(ground_truth_centers > 0, axis=1)
-    error[valid] = np.linalg.norm(ground_truth_centers[valid] - predicted_centers[valid], axis=1)
-    return _share_of_frames(error[:, None] <= thresholds[None, :], len(ground_truth_centers))
+def _error_curve(error, valid, thresholds):
+    """Invalid frames get error -1, a hit at every threshold (pysot)."""
+    error = np.where(valid, error, -1.0)
+    return _share_of_frames(error[:, None] <= thresholds[None, :], len(error))
 
 
 def precision_curve(ground_truth, predicted):
-    return _center_error_curve(box_centers(ground_truth), box_centers(predicted), PRECISION_THRESHOLDS)
+    valid = np.all(box_centers(ground_truth) > 0, axis=1)
+    return _error_curve(cle(predicted, ground_truth), valid, PRECISION_THRESHOLDS)
 
 
 def norm_precision_curve(ground_truth, predicted):
     ground_truth_size = ground_truth[:, 2:4] + 1e-16
-    return _center_error_curve(
-        box_centers(ground_truth) / ground_truth_size,
-        box_centers(predicted) / ground_truth_size,
-        NORM_PRECISION_THRESHOLDS,
-    )
+    ground_truth_centers = box_centers(ground_truth) / ground_truth_size
+    error = np.linalg.norm(ground_truth_centers - box_centers(predicted) / ground_truth_size, axis=1)
+    return _error_curve(error, np.all(ground_truth_centers > 0, axis=1), NORM_PRECISION_THRESHOLDS)
 
 
 @dataclass(frozen=True)

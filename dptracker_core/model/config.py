@@ -9,6 +9,13 @@ from __future__ import annotations
 import dataclasses
 from typing import Tuple
 
+# The crops of the official experiment files (DATA.TEMPLATE / DATA.SEARCH): a square of side
+# ceil(sqrt(w*h) * FACTOR) around the target, resized to SIZE. The tracker, the training pairs and
+# the benchmark read them from here.
+TEMPLATE_FACTOR, TEMPLATE_SIZE = 2.0, 128
+SEARCH_FACTOR, SEARCH_SIZE = 4.0, 256
+PATCH_SIZE = 16
+
 
 @dataclasses.dataclass(frozen=True)
 class DPTrackerConfig:
@@ -19,9 +26,9 @@ class DPTrackerConfig:
     depth: int
     num_heads: int
     mlp_ratio: float = 4.0
-    patch_size: int = 16
-    template_size: int = 128
-    search_size: int = 256
+    patch_size: int = PATCH_SIZE
+    template_size: int = TEMPLATE_SIZE
+    search_size: int = SEARCH_SIZE
     # Pretraining grid of the ViT (224/16 = 14, plus the class token): only the
     # unused ``pos_embed`` keeps this shape, for checkpoint compatibility.
     pretrain_grid: int = 14

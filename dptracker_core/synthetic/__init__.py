@@ -1,8 +1,8 @@
 """Synthetic night flights: a procedural city seen from a drone at night, with ground truth.
 
 Used by training (``data.datasets.SyntheticNightDataset``), the demo, the benchmark and the
-evaluation of the bundled model; it depends on nothing else of ``dptracker_core``.
+evaluation of the bundled model; it depends only on ``box_files`` of ``dptracker_core``.
 """
-from .night import NightSequence, NightSequenceConfig, generate_sequence, write_uavdark_layout
+from .night import NightSequence, NightSequenceConfig, generate_sequence, write_clip, write_uavdark_layout
 
-__all__ = ["NightSequence", "NightSequenceConfig", "generate_sequence", "write_uavdark_layout"]
+__all__ = ["NightSequence", "NightSequenceConfig", "generate_sequence", "write_clip", "write_uavdark_layout"]

@@ -23,6 +23,8 @@ from typing import Iterable, Iterator
 import cv2
 import numpy as np
 
+from ..box_files import write_boxes
+
 BLOCK = 256            # road grid period, world units (about 0.15 m each)
 BLOCKS = 6             # blocks per side of the periodic world
 WORLD = BLOCK * BLOCKS
@@ -670,17 +672,25 @@ def generate_sequence(config: NightSequenceConfig) -> NightSequence:
     return NightSequence(config)
 
 
+def write_clip(frame_dir: str | Path, sequence: NightSequence, boxes_path: str | Path, suffix: str = ".png",
+               jpeg_quality: int = 92) -> Path:
+    """Writes ``frame_dir/00001<suffix>, ...`` (PNG is lossless) and the ground truth to ``boxes_path``
+    (one ``x,y,w,h`` line per frame); returns ``frame_dir``."""
+    frame_dir = Path(frame_dir)
+    frame_dir.mkdir(parents=True, exist_ok=True)
+    Path(boxes_path).parent.mkdir(parents=True, exist_ok=True)
+    for index, frame in enumerate(sequence, start=1):
+        path = frame_dir / f"{index:05d}{suffix}"
+        if not cv2.imwrite(str(path), cv2.cvtColor(frame, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality]):
+            raise OSError(f"could not write {path}")
+    write_boxes(boxes_path, sequence.boxes)
+    return frame_dir
+
+
 def write_uavdark_layout(root: str | Path, sequences: Iterable[NightSequence], jpeg_quality: int = 92) -> Path:
     """Writes root/data_seq/<name>/00001.jpg ... and root/anno/<name>.txt (x,y,w,h per line)."""
     root = Path(root)
-    (root / "anno").mkdir(parents=True, exist_ok=True)
     for sequence in sequences:
-        frame_dir = root / "data_seq" / sequence.name
-        frame_dir.mkdir(parents=True, exist_ok=True)
-        for index, frame in enumerate(sequence, start=1):
-            path = frame_dir / f"{index:05d}.jpg"
-            if not cv2.imwrite(str(path), cv2.cvtColor(frame, cv2.COLOR_RGB2BGR),
-                               [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality]):
-                raise OSError(f"could not write {path}")
-        np.savetxt(root / "anno" / f"{sequence.name}.txt", sequence.boxes, fmt="%.2f", delimiter=",")
+        write_clip(root / "data_seq" / sequence.name, sequence, root / "anno" / f"{sequence.name}.txt", ".jpg",
+                   jpeg_quality)
     return root

@@ -1,15 +1,12 @@
-"""The official tracker's geometry: crops, normalisation, window and box mapping.
+"""The official tracker's crop and normalisation (also the training pairs' crop, ``data.pairs``).
 
-Each function reproduces ``lib/train/data/processing_utils.py`` and
-``lib/test/tracker/dptrack_*.py`` of the official code, quirks included (they
-are what the published results were computed with):
+``sample_target`` reproduces ``sample_target`` of the official
+``lib/train/data/processing_utils.py``, quirks included (the published results
+were computed with them, and the official trainer crops with it too):
 
 * the crop corner uses Python's round-half-even;
 * the right/bottom padding is one pixel too large (``x2 - W + 1``), so the last
-  image column/row is never used once the crop reaches that border;
-* ``map_box_back`` assumes the crop is centred exactly on the previous centre,
-  ignoring the rounding of the corner;
-* the network box passes through float32 before the float64 mapping.
+  image column/row is never used once the crop reaches that border.
 """
 from __future__ import annotations
 
@@ -20,8 +17,11 @@ import cv2
 import numpy as np
 import torch
 
-IMAGENET_MEAN = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1)
-IMAGENET_STD = torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1)
+# The one definition of the input normalisation (the ViT's ImageNet pretraining statistics, RGB).
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+_MEAN = torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1)
+_STD = torch.tensor(IMAGENET_STD).view(1, 3, 1, 1)
 
 
 class Crop(NamedTuple):
@@ -60,35 +60,7 @@ def sample_target(image: np.ndarray, box: Sequence[float], factor: float, output
 
 
 def normalize(patch: np.ndarray) -> torch.Tensor:
-    """HxWx3 uint8 RGB -> 1x3xHxW float32, ImageNet-normalised, as the official Preprocessor."""
+    """HxWx3 RGB in [0, 255] (uint8, or float for brightness-jittered training crops) -> 1x3xHxW
+    float32, ImageNet-normalised, as the official Preprocessor."""
     tensor = torch.from_numpy(np.ascontiguousarray(patch)).float().permute(2, 0, 1).unsqueeze(0)
-    return ((tensor / 255.0) - IMAGENET_MEAN) / IMAGENET_STD
-
-
-def hann_window(size: int) -> torch.Tensor:
-    """Centred 2-D cosine window (1, 1, size, size): w[k] = 0.5*(1 - cos(2*pi*k/(size+1))), k = 1..size."""
-    taps = 0.5 * (1 - torch.cos((2 * math.pi / (size + 1)) * torch.arange(1, size + 1).float()))
-    return taps.reshape(1, 1, -1, 1) * taps.reshape(1, 1, 1, -1)
-
-
-def map_box_back(previous: Sequence[float], pred_box: Sequence[float], search_size: int,
-                 resize_factor: float) -> list[float]:
-    """Network box (cx, cy, w, h in crop pixels / resize_factor) -> image box (x, y, w, h)."""
-    cx_prev = previous[0] + 0.5 * previous[2]
-    cy_prev = previous[1] + 0.5 * previous[3]
-    cx, cy, w, h = pred_box
-    half_side = 0.5 * search_size / resize_factor
-    cx_real = cx + (cx_prev - half_side)
-    cy_real = cy + (cy_prev - half_side)
-    return [cx_real - 0.5 * w, cy_real - 0.5 * h, w, h]
-
-
-def clip_box(box: Sequence[float], height: int, width: int, margin: int = 10) -> list[float]:
-    """Keep at least ``margin`` pixels of the box on the image, as the official clip_box."""
-    x1, y1, w, h = box
-    x2, y2 = x1 + w, y1 + h
-    x1 = min(max(0, x1), width - margin)
-    x2 = min(max(margin, x2), width)
-    y1 = min(max(0, y1), height - margin)
-    y2 = min(max(margin, y2), height)
-    return [x1, y1, max(margin, x2 - x1), max(margin, y2 - y1)]
+    return ((tensor / 255.0) - _MEAN) / _STD

@@ -19,10 +19,12 @@ import numpy as np
 import torch
 
 from ..model import DPTracker, build_model, load_checkpoint
+from ..model.config import PATCH_SIZE, SEARCH_FACTOR, SEARCH_SIZE, TEMPLATE_FACTOR, TEMPLATE_SIZE
 from ..model.head import box_at_peak
 from .backends import InferenceBackend, TorchBackend
+from .crop import normalize, sample_target
+from .postprocess import clip_box, hann_window, map_box_back
 from .registry import create_backend
-from .crop import clip_box, hann_window, map_box_back, normalize, sample_target
 
 
 class TrackerInputError(ValueError):
@@ -43,10 +45,10 @@ class TrackState(enum.IntEnum):
 
 @dataclasses.dataclass(frozen=True)
 class TrackerConfig:
-    template_factor: float = 2.0
-    template_size: int = 128
-    search_factor: float = 4.0
-    search_size: int = 256
+    template_factor: float = TEMPLATE_FACTOR
+    template_size: int = TEMPLATE_SIZE
+    search_factor: float = SEARCH_FACTOR
+    search_size: int = SEARCH_SIZE
     clip_margin: int = 10
     # Confidence state: LOST after ``lost_frames`` frames below ``lost_score``,
     # TRACKING again at the first frame above ``found_score`` (hysteresis).
@@ -81,24 +83,42 @@ def _check_box(box: Sequence[float], width: int, height: int) -> tuple[float, fl
     return x, y, w, h
 
 
+def set_torch_threads(num_threads: int) -> None:
+    """Run torch on ``num_threads`` intra-op threads in this whole process (``torch.set_num_threads``).
+
+    A process-wide setting, so the tracker never makes it itself: the node and the benchmark
+    call this for the torch backend (one thread: on two cores a second one spins against ROS and
+    runs slower). The onnxruntime and OpenVINO backends take their own ``num_threads``.
+    """
+    if num_threads < 1:
+        raise ValueError(f"num_threads must be at least 1, got {num_threads}")
+    torch.set_num_threads(num_threads)
+
+
+def _check_color(color: str) -> str:
+    if color not in ("rgb", "bgr"):
+        raise ValueError(f"color must be 'rgb' or 'bgr', got {color!r}")
+    return color
+
+
 class Tracker:
     """Tracks one target: ``initialize(image, box)`` then ``track(image)`` per frame.
 
-    Images are HxWx3 uint8 arrays in ``color`` order ("rgb", as the official
-    dataset loader gives, or "bgr", as OpenCV and most cameras give: only the crop
-    is converted, never the frame).
+    Images are HxWx3 uint8 arrays in colour order ``color``: "rgb", as the official
+    dataset loader gives, or "bgr", as OpenCV and most cameras give. The order given
+    at construction is the default; ``initialize`` and ``track`` take a per-frame
+    ``color`` for streams whose encoding can change. Only the crop is converted,
+    never the frame.
     """
 
     def __init__(self, model: DPTracker | None = None, backend: InferenceBackend | None = None,
                  config: TrackerConfig = TrackerConfig(), color: str = "rgb"):
         if (model is None) == (backend is None):
             raise ValueError("give either a model or a backend")
-        if color not in ("rgb", "bgr"):
-            raise ValueError(f"color must be 'rgb' or 'bgr', got {color!r}")
         self.backend = backend or TorchBackend(model)
         self.config = config
-        self.color = color
-        self.window = hann_window(config.search_size // 16)
+        self.color = _check_color(color)
+        self.window = hann_window(config.search_size // PATCH_SIZE)
         self._template = None
         self._ce_mask = None
         self._image_shape = None
@@ -110,36 +130,40 @@ class Tracker:
     def from_checkpoint(cls, path: str | os.PathLike, variant: str = "t", backend: str = "torch",
                         device: str = "cpu", precision: str = "fp32", num_threads: int | None = 1,
                         **kwargs) -> "Tracker":
-        """Build the network, load ``path`` and wrap it in the named backend."""
-        if num_threads:
-            torch.set_num_threads(num_threads)
+        """Build the network, load ``path`` and wrap it in the named backend.
+
+        ``num_threads`` is the onnxruntime / OpenVINO session's thread count; the torch backend
+        runs on torch's process-wide setting, which this leaves alone (see ``set_torch_threads``).
+        """
         model = build_model(variant, mine=False)
         load_checkpoint(model, path)
         return cls(backend=create_backend(backend, model, device=device, precision=precision,
                                           num_threads=num_threads), **kwargs)
 
-    def _check_image(self, image: np.ndarray) -> None:
+    def _check_image(self, image: np.ndarray, color: str) -> None:
         if not isinstance(image, np.ndarray) or image.dtype != np.uint8:
             raise TrackerInputError(f"image must be a uint8 numpy array, got "
                                     f"{getattr(image, 'dtype', type(image).__name__)}")
         if image.ndim != 3 or image.shape[2] != 3:
-            raise TrackerInputError(f"image must be HxWx3 ({self.color}), got shape {image.shape}; convert "
+            raise TrackerInputError(f"image must be HxWx3 ({color}), got shape {image.shape}; convert "
                                     "grayscale or 4-channel images first (cv2.cvtColor)")
         if self._image_shape is not None and image.shape != self._image_shape:
             raise TrackerInputError(f"frame size changed from {self._image_shape[1]}x{self._image_shape[0]} to "
                                     f"{image.shape[1]}x{image.shape[0]}; call initialize() again")
 
-    def network_input(self, patch: np.ndarray) -> torch.Tensor:
-        """A crop in this tracker's colour order -> the normalised network input."""
-        return normalize(cv2.cvtColor(patch, cv2.COLOR_BGR2RGB) if self.color == "bgr" else patch)
+    def network_input(self, patch: np.ndarray, color: str | None = None) -> torch.Tensor:
+        """A crop in colour order ``color`` (default: the tracker's) -> the normalised network input."""
+        color = self.color if color is None else _check_color(color)
+        return normalize(cv2.cvtColor(patch, cv2.COLOR_BGR2RGB) if color == "bgr" else patch)
 
-    def initialize(self, image: np.ndarray, box: Sequence[float]) -> None:
+    def initialize(self, image: np.ndarray, box: Sequence[float], color: str | None = None) -> None:
         """Start a new track on ``box`` (x, y, w, h, 0-based pixels) of ``image``."""
+        color = self.color if color is None else _check_color(color)
         self._image_shape = None
-        self._check_image(image)
+        self._check_image(image, color)
         box = _check_box(box, image.shape[1], image.shape[0])
         crop = sample_target(image, box, self.config.template_factor, self.config.template_size)
-        self._template = self.backend.encode_template(self.network_input(crop.patch))
+        self._template = self.backend.encode_template(self.network_input(crop.patch, color))
         self._ce_mask = self.backend.ce_template_mask()
         self._image_shape = image.shape
         self.state = list(box)
@@ -150,13 +174,14 @@ class Tracker:
         lost = self.config.recovery and self.track_state == TrackState.LOST
         return self.config.search_factor * (self.config.recovery_factor if lost else 1.0)
 
-    def track(self, image: np.ndarray) -> TrackResult:
+    def track(self, image: np.ndarray, color: str | None = None) -> TrackResult:
+        color = self.color if color is None else _check_color(color)
         if self._template is None:
             raise TrackerNotInitializedError("track() called before initialize(image, box)")
-        self._check_image(image)
+        self._check_image(image, color)
         height, width = image.shape[:2]
         crop = sample_target(image, self.state, self._search_factor(), self.config.search_size)
-        maps = self.backend.predict(self._template, self.network_input(crop.patch), self._ce_mask)
+        maps = self.backend.predict(self._template, self.network_input(crop.patch, color), self._ce_mask)
         response = self.window * maps.score_map
         box = box_at_peak(response, maps.size_map, maps.offset_map)
         pred_box = (box.view(-1, 4).mean(dim=0) * self.config.search_size / crop.resize_factor).tolist()

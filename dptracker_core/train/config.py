@@ -56,6 +56,9 @@ class TrainConfig:
     amp: bool = False               # CUDA: fp16 autocast + GradScaler (official AMP switch)
     cpu_bf16: bool = False          # CPU: bfloat16 autocast for the network forward
     sync_bn: bool = True            # DDP: batch statistics over the global batch (see trainer docs)
+    # Prompt mode: keep frozen modules (the head's BatchNorm) in eval mode, with their pretrained
+    # statistics. Off: as the official trainer, their running statistics follow the batches.
+    frozen_modules_eval: bool = False
     num_threads: int = 0            # torch.set_num_threads when > 0
     max_minutes: float = 0.0        # time box: checkpoint and stop after this many minutes (0: none)
     checkpoint_every_minutes: float = 0.0   # extra mid-epoch checkpoints (last.pth.tar)

@@ -11,10 +11,11 @@ What trains (official ``lib/train/base_functions.py: get_optimizer_scheduler``):
 
 Frozen BatchNorm statistics: the official trainer calls ``net.train(True)`` on the whole network,
 so the frozen head's BatchNorms (``requires_grad=False`` does not stop it) keep updating their
-running mean/variance from the training batches in prompt mode. We do not: in prompt mode every
-module without a trainable parameter is put back in eval mode after ``train()``, so the head's
-BatchNorm uses (and keeps) the pretrained running statistics; the view prompter's BatchNorms
-train and update their statistics.
+running mean/variance from the training batches in prompt mode. So does this trainer, by default.
+``train.frozen_modules_eval: true`` is the alternative: in prompt mode every module without a
+trainable parameter is put back in eval mode after ``train()``, so the head's BatchNorm uses (and
+keeps) the pretrained running statistics. The view prompter's BatchNorms train and update their
+statistics either way.
 
 Data order: item ``i`` of epoch ``e`` is fixed by ``(seed, e, i)`` (``TrackingPairDataset``);
 iteration ``k`` of an epoch uses the global batch ``k*B .. k*B+B-1`` and rank ``r`` takes items
@@ -243,10 +244,11 @@ def configure_trainable(net: nn.Module, mode: str) -> list[str]:
     return sorted(names)
 
 
-def set_train_mode(net: nn.Module, mode: str) -> None:
-    """net.train(), then (prompt mode) frozen modules back to eval: see the module docstring."""
+def set_train_mode(net: nn.Module, mode: str, frozen_modules_eval: bool = False) -> None:
+    """net.train() as the official trainer; with ``frozen_modules_eval`` (prompt mode) the modules
+    without a trainable parameter go back to eval mode: see the module docstring."""
     net.train()
-    if mode == "prompt":
+    if mode == "prompt" and frozen_modules_eval:
         for module in net.modules():
             params = list(module.parameters())
             if params and not any(p.requires_grad for p in params):
@@ -526,7 +528,7 @@ class Trainer:
                 self.dataset, batch_sampler=sampler, num_workers=nw,
                 worker_init_fn=(lambda w: seed_everything(worker_seed(config.seed, self.env.rank, w, nw)))
                 if nw else None)
-            set_train_mode(self.net, config.mode)
+            set_train_mode(self.net, config.mode, config.train.frozen_modules_eval)
             bar = None
             if self.env.main and train.progress:
                 from tqdm import tqdm

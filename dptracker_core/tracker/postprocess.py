@@ -1,0 +1,44 @@
+"""The official tracker's post-processing: Hann window on the score map, box mapping, clipping.
+
+Each function reproduces ``lib/test/tracker/dptrack_{b,t}.py`` and
+``lib/utils/box_ops.py`` of the official code, quirks included:
+
+* ``map_box_back`` assumes the crop is centred exactly on the previous centre,
+  ignoring the rounding of the crop corner;
+* the network box passes through float32 before the float64 mapping.
+"""
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import torch
+
+
+def hann_window(size: int) -> torch.Tensor:
+    """Centred 2-D cosine window (1, 1, size, size): w[k] = 0.5*(1 - cos(2*pi*k/(size+1))), k = 1..size."""
+    taps = 0.5 * (1 - torch.cos((2 * math.pi / (size + 1)) * torch.arange(1, size + 1).float()))
+    return taps.reshape(1, 1, -1, 1) * taps.reshape(1, 1, 1, -1)
+
+
+def map_box_back(previous: Sequence[float], pred_box: Sequence[float], search_size: int,
+                 resize_factor: float) -> list[float]:
+    """Network box (cx, cy, w, h in crop pixels / resize_factor) -> image box (x, y, w, h)."""
+    cx_prev = previous[0] + 0.5 * previous[2]
+    cy_prev = previous[1] + 0.5 * previous[3]
+    cx, cy, w, h = pred_box
+    half_side = 0.5 * search_size / resize_factor
+    cx_real = cx + (cx_prev - half_side)
+    cy_real = cy + (cy_prev - half_side)
+    return [cx_real - 0.5 * w, cy_real - 0.5 * h, w, h]
+
+
+def clip_box(box: Sequence[float], height: int, width: int, margin: int = 10) -> list[float]:
+    """Keep at least ``margin`` pixels of the box on the image, as the official clip_box."""
+    x1, y1, w, h = box
+    x2, y2 = x1 + w, y1 + h
+    x1 = min(max(0, x1), width - margin)
+    x2 = min(max(margin, x2), width)
+    y1 = min(max(0, y1), height - margin)
+    y2 = min(max(margin, y2), height)
+    return [x1, y1, max(margin, x2 - x1), max(margin, y2 - y1)]
