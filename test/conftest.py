@@ -12,6 +12,11 @@ import pytest
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
+# One torch/OpenMP thread in the test process (set before anything imports torch): on a shared two-core
+# machine a second thread spins against the other load, and results must not depend on which test first
+# loaded a tracker. The library itself leaves the thread count alone (see set_torch_threads).
+os.environ.setdefault('OMP_NUM_THREADS', '1')
+
 
 @pytest.fixture(autouse=True)
 def _ros_tests_need_make_test(request):
@@ -39,3 +44,34 @@ def venv_prefix() -> Path:
 def venv_python(venv_prefix) -> Path:
     """The venv's interpreter; run ROS subprocesses with it (the wheels' bootstrapper needs it)."""
     return venv_prefix / 'bin' / 'python'
+
+
+@pytest.fixture(scope='session')
+def tiny_checkpoint(tmp_path_factory):
+    """Random weights of the T network, saved as a real checkpoint."""
+    import torch
+
+    from dptracker_core.model import build_model, save_checkpoint
+
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp('checkpoint') / 'dptracker_t_random.pth'
+    save_checkpoint(path, build_model('t', mine=False))
+    return path
+
+
+@pytest.fixture(scope='session')
+def reference_frames():
+    """The frames of the official code's reference sequence, RGB."""
+    from dptracker_core.images import read_rgb
+    from reference_data import reference_path
+
+    return [read_rgb(path) for path in sorted(reference_path('seq').glob('*.png'))]
+
+
+@pytest.fixture(scope='session')
+def reference_init_box():
+    import numpy as np
+
+    from reference_data import reference_path
+
+    return list(np.loadtxt(reference_path('seq', 'init.txt'), delimiter=',', dtype=np.float64))

@@ -1,4 +1,5 @@
-"""Helpers for the tests that run dptracker-node over DDS (no tests here).
+"""Helpers for the tests that run dptracker-node over DDS (no tests here; the checkpoint is conftest's
+``tiny_checkpoint``).
 
 ``NodeProcess`` runs the console script as its own process and always reaps it;
 ``RosPeer`` is the test's side: an rclpy context of its own with publishers,
@@ -18,19 +19,6 @@ NODE_EXECUTABLE = Path(sys.prefix) / "bin" / "dptracker-node"
 FRAME_SIZE = (480, 640)
 
 
-@pytest.fixture(scope="session")
-def tiny_checkpoint(tmp_path_factory):
-    """Random weights of the T network, saved as a real checkpoint."""
-    import torch
-
-    from dptracker_core.model import build_model, save_checkpoint
-
-    torch.manual_seed(0)
-    path = tmp_path_factory.mktemp("checkpoint") / "dptracker_t_random.pth"
-    save_checkpoint(path, build_model("t", mine=False))
-    return path
-
-
 def moving_block_frame(index: int, height: int = FRAME_SIZE[0], width: int = FRAME_SIZE[1]) -> np.ndarray:
     """A dark noisy bgr frame with a bright textured block moving right by 4 px per frame."""
     rng = np.random.default_rng(index)
@@ -38,6 +26,7 @@ def moving_block_frame(index: int, height: int = FRAME_SIZE[0], width: int = FRA
     x = 280 + 4 * index
     image[200:260, x:x + 60] = rng.integers(150, 255, (60, 60, 3), dtype=np.uint8)
     return image
+
 
 TARGET_BOX = (280.0, 200.0, 60.0, 60.0)   # the block in frame 0
 

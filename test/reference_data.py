@@ -58,6 +58,27 @@ def filled_state_dict(variant: str) -> dict[str, torch.Tensor]:
     return {key: filled_tensor(key, shape, dtype) for key, shape, dtype in manifest(variant)["entries"]}
 
 
+def reference_model(variant: str):
+    """The network of ``variant`` with the reference weights (no MINE network: it is training-only)."""
+    from dptracker_core.model import build_model
+
+    model = build_model(variant, mine=False)
+    model.load_state_dict({k: v for k, v in filled_state_dict(variant).items() if not k.startswith("global_stat_x")})
+    return model
+
+
+def run_sequence(tracker, frames, init_box, ground_truth=None) -> np.ndarray:
+    """Boxes of ``tracker`` over ``frames`` (the first is ``init_box``); with ``ground_truth`` the state
+    is reset to the previous frame's ground truth before each frame, as the reference's open-loop run."""
+    tracker.initialize(frames[0], init_box)
+    boxes = [list(init_box)]
+    for k in range(1, len(frames)):
+        if ground_truth is not None:
+            tracker.state = [float(v) for v in ground_truth[k - 1]]
+        boxes.append(list(tracker.track(frames[k]).box))
+    return np.array(boxes)
+
+
 class OfficialSettings:
     """Stands in for the official trainer's pickled ``settings`` object."""
 

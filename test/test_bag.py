@@ -4,7 +4,7 @@ import time
 
 import pytest
 
-from node_harness import NodeProcess, RosPeer, moving_block_frame, tiny_checkpoint  # noqa: F401
+from node_harness import NodeProcess, RosPeer, moving_block_frame
 
 pytestmark = pytest.mark.ros
 # The tests wait for each frame's Track: best-effort images may be lost on a loaded machine.
@@ -28,7 +28,7 @@ def stamp_ns(msg):
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_every_published_track_is_in_the_bag_after(sig, tiny_checkpoint, tmp_path):  # noqa: F811
+def test_every_published_track_is_in_the_bag_after(sig, tiny_checkpoint, tmp_path):
     from rclpy.serialization import serialize_message
 
     bag = tmp_path / "tracks_bag"
@@ -51,7 +51,7 @@ def test_every_published_track_is_in_the_bag_after(sig, tiny_checkpoint, tmp_pat
     assert not [p for p in bag.iterdir() if p.is_dir()], "an open storage file was left behind"
 
 
-def test_kill_9_loses_at_most_the_last_second(tiny_checkpoint, tmp_path):  # noqa: F811
+def test_kill_9_loses_at_most_the_last_second(tiny_checkpoint, tmp_path):
     bag = tmp_path / "crash_bag"
     with NodeProcess(tmp_path / "node.log", checkpoint=tiny_checkpoint, bag_path=bag, **RELIABLE_IMAGES) as node:
         peer = RosPeer()

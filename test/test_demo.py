@@ -5,11 +5,12 @@ import subprocess
 import numpy as np
 import pytest
 
+from dptracker_core.box_files import read_boxes
+from dptracker_core.geometry import cle
 from dptracker_core.model import build_model, load_checkpoint
 from dptracker_core.tracker import Tracker
 from dptracker_ros.bag_report import read_bag
 from dptracker_ros.demo import read_clip
-from node_harness import tiny_checkpoint  # noqa: F401  (fixture)
 
 pytestmark = pytest.mark.ros
 
@@ -19,7 +20,7 @@ def run_demo(venv_python, *args, timeout=240):
                           capture_output=True, text=True, timeout=timeout)
 
 
-def test_demo_matches_the_tracker_run_directly(venv_python, tiny_checkpoint, tmp_path):  # noqa: F811
+def test_demo_matches_the_tracker_run_directly(venv_python, tiny_checkpoint, tmp_path):
     checkpoint = tiny_checkpoint
     out = tmp_path / "demo"
     result = run_demo(venv_python, "--checkpoint", checkpoint, "--frames", 25, "--out", out)
@@ -34,7 +35,7 @@ def test_demo_matches_the_tracker_run_directly(venv_python, tiny_checkpoint, tmp
                if track_id != 0]
     assert len(tracked) == summary["frames_tracked"] >= 15
     frames = read_clip(out / "clip")
-    truth = np.loadtxt(out / "clip" / "groundtruth.txt", delimiter=",")
+    truth = read_boxes(out / "clip" / "groundtruth.txt")
     model = build_model("t", mine=False)
     load_checkpoint(model, checkpoint)
     tracker = Tracker(model)
@@ -42,8 +43,7 @@ def test_demo_matches_the_tracker_run_directly(venv_python, tiny_checkpoint, tmp
     direct = np.array([tracker.track(frames[index]).box for index, _ in tracked])
     np.testing.assert_allclose(np.array([box for _, box in tracked]), direct, rtol=0, atol=1e-3)
     indices = [index for index, _ in tracked]
-    centre_error = np.linalg.norm((direct[:, :2] + direct[:, 2:] / 2) - (truth[indices, :2] + truth[indices, 2:] / 2),
-                                  axis=1)
+    centre_error = cle(direct, truth[indices])
     assert summary["cle_mean_px"] == pytest.approx(centre_error.mean(), abs=1e-3)
     assert summary["success_rate"] == pytest.approx((centre_error <= 20).mean(), abs=1e-9)
 

@@ -11,6 +11,7 @@ from fixtures.eval.synthetic_benchmark import drifting_boxes, write_uav_benchmar
 from dptracker_core.box_files import read_boxes
 from dptracker_core.eval.cli import build_parser, main, run_command
 from dptracker_core.eval.datasets import read_benchmark
+from dptracker_core.eval.metrics import mean_curves, sequence_curves
 from dptracker_core.eval.runner import run_benchmark
 
 FRAMES = 6
@@ -71,7 +72,11 @@ def test_run_then_report_through_the_cli(uavdark135, tmp_path):
                  "--out", str(out)]) == 0
     metrics = json.loads((out / "metrics.json").read_text())["frozen"]
     assert metrics["sequences"] == 2 and set(metrics["per_sequence"]) == {"car1", "person2"}
-    assert 0 < metrics["success"] < 100
+    expected = mean_curves(sequence_curves(s.ground_truth, np.tile(s.ground_truth[0], (FRAMES, 1)))
+                           for s in read_benchmark("UAVDark135", root)).scores()
+    assert 0 < expected["success"] < 100   # the drifting target leaves the frozen box: a partial score
+    for key in ("precision", "norm_precision", "success"):
+        assert metrics[key] == pytest.approx(expected[key], abs=1e-6), key
 
 
 @pytest.mark.slow
@@ -94,7 +99,10 @@ def test_run_then_report_with_a_real_tiny_checkpoint(uavdark135, tmp_path):
                  "--out", str(out)]) == 0
     metrics = json.loads((out / "metrics.json").read_text())["dptracker-t"]
     assert metrics["sequences"] == 2
-    assert all(0 <= metrics[key] <= 100 for key in ("precision", "norm_precision", "success"))
+    expected = mean_curves(sequence_curves(s.ground_truth, read_boxes(results_dir / f"{s.name}.txt"))
+                           for s in read_benchmark("UAVDark135", root)).scores()
+    for key in ("precision", "norm_precision", "success"):
+        assert metrics[key] == pytest.approx(expected[key], abs=1e-6), key
     assert (out / "success_plot.png").exists()
 
 

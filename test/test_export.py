@@ -7,19 +7,7 @@ from dptracker_core.export.cli import main as export_main
 from dptracker_core.model import save_checkpoint
 from dptracker_core.tracker import Tracker
 from dptracker_core.tracker.registry import create_backend
-from reference_data import reference_path
-from dptracker_core.images import read_rgb
-from test_tracker import reference_model, run_sequence
-
-
-@pytest.fixture(scope="module")
-def frames():
-    return [read_rgb(p) for p in sorted(reference_path("seq").glob("*.png"))]
-
-
-@pytest.fixture(scope="module")
-def init_box():
-    return list(np.loadtxt(reference_path("seq", "init.txt"), delimiter=","))
+from reference_data import reference_model, run_sequence
 
 
 @pytest.fixture(scope="module", params=["t", "b"])
@@ -42,9 +30,9 @@ def test_t_gates_are_graph_conditionals(exported):
 
 
 @pytest.mark.parametrize("backend", ["onnxruntime", "openvino"])
-def test_fp32_backends_match_torch(exported, backend, frames, init_box):
+def test_fp32_backends_match_torch(exported, backend, reference_frames, reference_init_box):
     variant, model, out = exported
-    frames = frames if variant == "t" else frames[:6]
-    expected = run_sequence(Tracker(model), frames, init_box)
+    reference_frames = reference_frames if variant == "t" else reference_frames[:6]
+    expected = run_sequence(Tracker(model), reference_frames, reference_init_box)
     tracker = Tracker(backend=create_backend(backend, model, cache_dir=out))
-    np.testing.assert_allclose(run_sequence(tracker, frames, init_box), expected, rtol=0, atol=1e-2)
+    np.testing.assert_allclose(run_sequence(tracker, reference_frames, reference_init_box), expected, rtol=0, atol=1e-2)

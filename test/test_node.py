@@ -10,13 +10,13 @@ import cv2
 import numpy as np
 import pytest
 
-from node_harness import TARGET_BOX, NodeProcess, RosPeer, moving_block_frame, tiny_checkpoint  # noqa: F401
+from node_harness import TARGET_BOX, NodeProcess, RosPeer, moving_block_frame
 
 pytestmark = pytest.mark.ros
 
 
 @pytest.fixture(scope="module")
-def running(tiny_checkpoint, tmp_path_factory):  # noqa: F811
+def running(tiny_checkpoint, tmp_path_factory):
     log = tmp_path_factory.mktemp("node") / "node.log"
     with NodeProcess(log, checkpoint=tiny_checkpoint, subscribe_compressed=True, image_qos="reliable") as node:
         peer = RosPeer()
@@ -27,7 +27,7 @@ def running(tiny_checkpoint, tmp_path_factory):  # noqa: F811
             peer.close()
 
 
-def test_tracks_have_frame_headers_and_tracker_api_boxes(running, tiny_checkpoint):  # noqa: F811
+def test_tracks_have_frame_headers_and_tracker_api_boxes(running, tiny_checkpoint):
     from std_msgs.msg import Header
 
     from dptracker_core.tracker import Tracker

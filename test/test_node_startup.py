@@ -1,7 +1,7 @@
 """dptracker-node at start: bad checkpoints stop it with one line; a bad bag path and no frames do not."""
 import pytest
 
-from node_harness import NodeProcess, RosPeer, moving_block_frame, tiny_checkpoint  # noqa: F401
+from node_harness import NodeProcess, RosPeer, moving_block_frame
 
 pytestmark = pytest.mark.ros
 
@@ -22,7 +22,7 @@ def test_bad_checkpoint_exits_with_one_line_naming_the_file(make_checkpoint, tmp
     assert len(lines) == 1 and str(checkpoint) in lines[0] and "error" in lines[0], lines
 
 
-def test_unwritable_bag_path_and_initialize_before_frames(tiny_checkpoint, tmp_path):  # noqa: F811
+def test_unwritable_bag_path_and_initialize_before_frames(tiny_checkpoint, tmp_path):
     not_a_folder = tmp_path / "plain_file"
     not_a_folder.write_text("")
     with NodeProcess(tmp_path / "node.log", checkpoint=tiny_checkpoint, bag_path=not_a_folder / "bag",

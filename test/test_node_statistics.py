@@ -61,4 +61,4 @@ def test_matcher_pairs_by_stamp_in_either_order_and_is_bounded():
     for stamp in (30, 40, 50):
         matcher.add_ground_truth(stamp, (0, 0, 1, 1))
     assert matcher.add_prediction(30, prediction) is None   # evicted
-    assert matcher.add_prediction(50, prediction) is not None
+    assert matcher.add_prediction(50, prediction) == (prediction, (0, 0, 1, 1))

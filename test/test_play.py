@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from node_harness import NodeProcess, tiny_checkpoint  # noqa: F401
+from node_harness import NodeProcess
 
 from dptracker_ros.play import PlayError, read_frames
 
@@ -29,7 +29,7 @@ def night_sequence(tmp_path_factory):
 
 
 @pytest.mark.ros
-def test_play_with_init_then_bag_report(night_sequence, tiny_checkpoint, tmp_path):  # noqa: F811
+def test_play_with_init_then_bag_report(night_sequence, tiny_checkpoint, tmp_path):
     frames, annotation = night_sequence
     bag = tmp_path / "run_bag"
     with NodeProcess(tmp_path / "node.log", checkpoint=tiny_checkpoint, bag_path=bag, image_qos="reliable",

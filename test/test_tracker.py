@@ -6,28 +6,10 @@ import numpy as np
 import pytest
 
 from dptracker_core.images import read_rgb
-from dptracker_core.model import build_model
 from dptracker_core.tracker import (Tracker, TrackerConfig, TrackerInputError, TrackerNotInitializedError,
                                     TrackState)
 from dptracker_core.tracker.crop import sample_target
-from reference_data import filled_state_dict, reference_path
-
-
-@pytest.fixture(scope="module")
-def frames():
-    paths = sorted(reference_path("seq").glob("*.png"))
-    return [read_rgb(p) for p in paths]
-
-
-@pytest.fixture(scope="module")
-def init_box():
-    return list(np.loadtxt(reference_path("seq", "init.txt"), delimiter=",", dtype=np.float64))
-
-
-def reference_model(variant):
-    model = build_model(variant, mine=False)
-    model.load_state_dict({k: v for k, v in filled_state_dict(variant).items() if not k.startswith("global_stat_x")})
-    return model
+from reference_data import reference_model, reference_path, run_sequence
 
 
 @pytest.fixture(scope="module", params=["b", "t"])
@@ -35,38 +17,28 @@ def variant_model(request):
     return request.param, reference_model(request.param)
 
 
-def run_sequence(tracker, frames, init_box, ground_truth=None):
-    tracker.initialize(frames[0], init_box)
-    boxes = [list(init_box)]
-    for k in range(1, len(frames)):
-        if ground_truth is not None:
-            tracker.state = [float(v) for v in ground_truth[k - 1]]
-        boxes.append(list(tracker.track(frames[k]).box))
-    return np.array(boxes)
-
-
 @pytest.mark.parametrize("open_loop", [False, True], ids=["closed_loop", "gt_state"])
-def test_boxes_match_official_tracker(variant_model, frames, init_box, open_loop):
+def test_boxes_match_official_tracker(variant_model, reference_frames, reference_init_box, open_loop):
     variant, model = variant_model
     name = f"track_{variant}_gtstate.txt" if open_loop else f"track_{variant}.txt"
     expected = np.loadtxt(reference_path(name), delimiter=",")
     ground_truth = np.loadtxt(reference_path("seq", "groundtruth.txt"), delimiter=",") if open_loop else None
-    boxes = run_sequence(Tracker(model), frames, init_box, ground_truth)
+    boxes = run_sequence(Tracker(model), reference_frames, reference_init_box, ground_truth)
     np.testing.assert_allclose(boxes, expected, rtol=0, atol=1e-3)
 
 
-def test_bgr_input_gives_the_same_boxes(frames, init_box):
+def test_bgr_input_gives_the_same_boxes(reference_frames, reference_init_box):
     model = reference_model("t")
-    rgb = run_sequence(Tracker(model), frames[:6], init_box)
-    bgr = run_sequence(Tracker(model, color="bgr"), [f[:, :, ::-1] for f in frames[:6]], init_box)
+    rgb = run_sequence(Tracker(model), reference_frames[:6], reference_init_box)
+    bgr = run_sequence(Tracker(model, color="bgr"), [f[:, :, ::-1] for f in reference_frames[:6]], reference_init_box)
     np.testing.assert_array_equal(rgb, bgr)
 
 
-def test_crops_match_official(frames):
+def test_crops_match_official(reference_frames):
     for record in json.loads(reference_path("crops", "crops.json").read_text()):
         frame_number = int(record["file"].split("frame")[1][:4])
         factor = 2.0 if record["output_sz"] == 128 else 4.0
-        crop = sample_target(frames[frame_number - 1], record["state_in"], factor, record["output_sz"])
+        crop = sample_target(reference_frames[frame_number - 1], record["state_in"], factor, record["output_sz"])
         assert (crop.crop_size, crop.x1, crop.y1) == (record["crop_sz"], record["x1"], record["y1"])
         assert crop.resize_factor == record["resize_factor"]
         np.testing.assert_array_equal(crop.patch, read_rgb(reference_path("crops", record["file"])))
@@ -85,9 +57,9 @@ def tiny_tracker():
     ((10, -50, 20, 20), "centre outside"),
     ((1, 2, 3), "four numbers"),
 ])
-def test_bad_boxes_are_refused(tiny_tracker, frames, box, reason):
+def test_bad_boxes_are_refused(tiny_tracker, reference_frames, box, reason):
     with pytest.raises(TrackerInputError, match=reason):
-        tiny_tracker.initialize(frames[0], box)
+        tiny_tracker.initialize(reference_frames[0], box)
 
 
 @pytest.mark.parametrize("image,reason", [
@@ -100,13 +72,16 @@ def test_bad_images_are_refused(tiny_tracker, image, reason):
         tiny_tracker.initialize(image, (10, 10, 20, 20))
 
 
-def test_frame_size_change_needs_initialize(frames, init_box):
+def test_frame_size_change_needs_initialize(reference_frames, reference_init_box):
     tracker = Tracker(reference_model("t"))
-    tracker.initialize(frames[0], init_box)
+    tracker.initialize(reference_frames[0], reference_init_box)
     with pytest.raises(TrackerInputError, match="frame size changed from 320x240 to 640x480"):
-        tracker.track(cv2.resize(frames[1], (640, 480)))
-    tracker.initialize(cv2.resize(frames[1], (640, 480)), init_box)
-    assert tracker.track(cv2.resize(frames[2], (640, 480))).box
+        tracker.track(cv2.resize(reference_frames[1], (640, 480)))
+    tracker.initialize(cv2.resize(reference_frames[1], (640, 480)), reference_init_box)
+    fresh = Tracker(reference_model("t"))
+    fresh.initialize(cv2.resize(reference_frames[1], (640, 480)), reference_init_box)
+    frame = cv2.resize(reference_frames[2], (640, 480))
+    assert tracker.track(frame) == fresh.track(frame)   # the refused frame left nothing behind
 
 
 def test_track_before_initialize_raises():
@@ -114,20 +89,20 @@ def test_track_before_initialize_raises():
         Tracker(reference_model("t")).track(np.zeros((240, 320, 3), np.uint8))
 
 
-def test_confidence_state_goes_lost_and_recovers(frames, init_box):
+def test_confidence_state_goes_lost_and_recovers(reference_frames, reference_init_box):
     config = TrackerConfig(lost_score=1.1, found_score=2.0, lost_frames=2)
     tracker = Tracker(reference_model("t"), config=config)
-    tracker.initialize(frames[0], init_box)
-    states = [tracker.track(frames[k]).state for k in range(1, 4)]
+    tracker.initialize(reference_frames[0], reference_init_box)
+    states = [tracker.track(reference_frames[k]).state for k in range(1, 4)]
     assert states == [TrackState.TRACKING, TrackState.LOST, TrackState.LOST]
     tracker.config = TrackerConfig(lost_score=0.0, found_score=0.0)
-    assert tracker.track(frames[4]).state == TrackState.TRACKING
+    assert tracker.track(reference_frames[4]).state == TrackState.TRACKING
 
 
-def test_recovery_widens_the_search_only_while_lost(frames, init_box, monkeypatch):
+def test_recovery_widens_the_search_only_while_lost(reference_frames, reference_init_box, monkeypatch):
     config = TrackerConfig(lost_score=1.1, found_score=2.0, lost_frames=1, recovery=True, recovery_factor=2.0)
     tracker = Tracker(reference_model("t"), config=config)
-    tracker.initialize(frames[0], init_box)
+    tracker.initialize(reference_frames[0], reference_init_box)
     factors = []
     original = sample_target
 
@@ -137,12 +112,12 @@ def test_recovery_widens_the_search_only_while_lost(frames, init_box, monkeypatc
 
     monkeypatch.setattr("dptracker_core.tracker.tracker.sample_target", recording)
     for k in range(1, 4):
-        tracker.track(frames[k])
+        tracker.track(reference_frames[k])
     assert factors == [4.0, 8.0, 8.0]
 
 
-def test_reinitialize_starts_over(frames, init_box):
+def test_reinitialize_starts_over(reference_frames, reference_init_box):
     tracker = Tracker(reference_model("t"))
-    first = run_sequence(tracker, frames[:4], init_box)
-    second = run_sequence(tracker, frames[:4], init_box)
+    first = run_sequence(tracker, reference_frames[:4], reference_init_box)
+    second = run_sequence(tracker, reference_frames[:4], reference_init_box)
     np.testing.assert_array_equal(first, second)

@@ -1,0 +1,86 @@
+"""The package's layers import downward only, and the node starts without the heavy evaluation imports."""
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+CORE = Path(__file__).resolve().parent.parent / "dptracker_core"
+
+# Bottom first. A part may import the parts of lower layers only; parts of one layer are siblings that
+# do not import each other (evaluation and training data are independent).
+LAYERS = [
+    {"geometry", "box_files", "images", "assets"},
+    {"synthetic", "baselines"},
+    {"model"},
+    {"export"},      # graphs of the model; the tracker's ONNX/OpenVINO backends run them
+    {"tracker"},
+    {"eval", "data"},
+    {"train"},
+    {"benchmark"},
+]
+LAYER_OF = {part: index for index, parts in enumerate(LAYERS) for part in parts}
+
+
+def part_of(module: str) -> str:
+    """``dptracker_core.tracker.crop`` -> ``tracker``."""
+    return module.split(".")[1]
+
+
+def imported_modules(path: Path):
+    """Absolute names of the dptracker_core modules that ``path`` imports (at any depth of the file)."""
+    package = ".".join(path.relative_to(CORE.parent).with_suffix("").parts)
+    if path.name != "__init__.py":
+        package = package.rsplit(".", 1)[0]
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            yield from (alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
+                yield f"{base}.{node.module}" if node.module else base
+            elif node.module:
+                yield node.module
+
+
+def test_every_part_has_a_layer():
+    parts = {p.stem if p.is_file() else p.name for p in CORE.iterdir()
+             if (p.suffix == ".py" and p.stem != "__init__") or (p / "__init__.py").is_file()}
+    assert parts == set(LAYER_OF), f"parts without a layer: {parts - set(LAYER_OF)}; gone: {set(LAYER_OF) - parts}"
+
+
+@pytest.mark.parametrize("path", sorted(CORE.rglob("*.py")), ids=lambda p: str(p.relative_to(CORE)))
+def test_imports_point_down(path):
+    if path.parent == CORE and path.stem == "__init__":
+        return
+    own = part_of(".".join(path.relative_to(CORE.parent).with_suffix("").parts))
+    for module in imported_modules(path):
+        if not module.startswith("dptracker_core.") or part_of(module) == own:
+            continue
+        assert LAYER_OF[part_of(module)] < LAYER_OF[own], f"{path.relative_to(CORE)} ({own}) imports {module}"
+
+
+def test_core_has_no_ros_imports():
+    for path in CORE.rglob("*.py"):
+        roots = {module.split(".")[0] for module in imported_modules(path)}
+        assert not roots & {"rclpy", "dptracker_interfaces", "dptracker_ros"}, path
+
+
+def modules_after_import(statement: str) -> set[str]:
+    code = f"import sys; {statement}; print('\\n'.join(sys.modules))"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    return set(result.stdout.split())
+
+
+def test_the_node_imports_neither_plotting_nor_training_data():
+    modules = modules_after_import("import dptracker_ros.node")
+    assert "matplotlib" not in modules
+    assert not {m for m in modules if m.startswith(("dptracker_core.data", "dptracker_core.train",
+                                                      "dptracker_core.eval", "dptracker_core.synthetic"))}
+
+
+def test_the_demo_does_not_import_the_training_data_package():
+    modules = modules_after_import("import dptracker_ros.demo")
+    assert "dptracker_core.synthetic" in modules
+    assert not {m for m in modules if m.startswith(("dptracker_core.data", "dptracker_core.train"))}
