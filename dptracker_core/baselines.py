@@ -26,7 +26,7 @@ class OpenCVTracker:
     def initialize(self, image, box) -> None:
         self._tracker = OPENCV_TRACKERS[self.kind]()
         self.box = tuple(float(v) for v in box)
-        self._tracker.init(cv2.cvtColor(image, cv2.COLOR_RGB2BGR), tuple(int(round(v)) for v in box))
+        self._tracker.init(cv2.cvtColor(image, cv2.COLOR_RGB2BGR), tuple(round(v) for v in box))
 
     def track(self, image) -> BaselineResult:
         ok, box = self._tracker.update(cv2.cvtColor(image, cv2.COLOR_RGB2BGR))

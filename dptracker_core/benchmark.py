@@ -158,13 +158,13 @@ def _forward_error(tracker, image, box, checkpoint, variant) -> float:
     template = tracker.network_input(sample_target(image, box, config.template_factor, config.template_size).patch)
     ours = tracker.backend.predict(tracker.backend.encode_template(template), search, tracker.backend.ce_template_mask())
     ref = reference.predict(reference.encode_template(template), search, reference.ce_template_mask())
-    return float(max((a - b).abs().max() for a, b in zip(ours, ref)))
+    return float(max((a - b).abs().max() for a, b in zip(ours, ref, strict=True)))
 
 
 def _default_checkpoint(variant: str, directory: pathlib.Path) -> str:
     """The bundled T model, else (and for B) deterministic random weights: speed does not depend on them."""
-    from .model import build_model, save_checkpoint
     from .assets import bundled_checkpoint
+    from .model import build_model, save_checkpoint
 
     if variant == "t":
         bundled = bundled_checkpoint()

@@ -69,7 +69,7 @@ def summarize(contents: BagContents, cle_threshold: float) -> dict:
         return None if math.isnan(value) else value
 
     return {
-        "frames": int(len(contents.stamps_ns)),
+        "frames": len(contents.stamps_ns),
         "frames_tracked": int(tracking.sum()),
         "tracks": sorted(int(t) for t in set(contents.track_ids[tracking].tolist())),
         "frames_by_state": {name: int((contents.states == value).sum()) for value, name in STATE_NAMES.items()},
@@ -104,7 +104,7 @@ def summary_text(bag: Path, summary: dict) -> str:
 def _runs(mask: np.ndarray):
     """(start, stop) index pairs of the runs of True in ``mask``."""
     edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
-    return zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1))
+    return zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True)
 
 
 def plot_cle(contents: BagContents, summary: dict, title: str, path: Path) -> None:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import shutil
 import signal
@@ -32,9 +33,9 @@ from sensor_msgs.msg import Image
 
 from dptracker_core.assets import bundled_checkpoint
 from dptracker_core.box_files import read_boxes
-from dptracker_core.synthetic import NightSequenceConfig, generate_sequence, write_clip
 from dptracker_core.eval.metrics import sequence_curves
 from dptracker_core.model import CheckpointError, build_model, load_checkpoint
+from dptracker_core.synthetic import NightSequenceConfig, generate_sequence, write_clip
 from dptracker_interfaces.msg import Track
 
 from . import bag_report
@@ -212,7 +213,7 @@ def summarize(monitor: Monitor, truth: np.ndarray | None, bag: Path, report_dir:
 def print_summary(summary: dict) -> None:
     def fmt(key, spec, scale=1.0, unit=""):
         value = summary.get(key)
-        return "n/a" if value is None or value != value else f"{value * scale:{spec}}{unit}"
+        return "n/a" if value is None or math.isnan(value) else f"{value * scale:{spec}}{unit}"
 
     print("\n=== DPTracker demo summary ===")
     print(f"frames: {summary['frames']} sent, {summary['frames_tracked']} tracked; "

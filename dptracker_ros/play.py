@@ -14,8 +14,8 @@ import argparse
 import math
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import cv2
 import numpy as np
@@ -170,7 +170,7 @@ class Player:
         for index, bgr in enumerate(read_frames(args.source)):
             if args.max_frames is not None and index >= args.max_frames:
                 break
-            self._spin_until(lambda: time.monotonic() >= next_time, max(0.0, next_time - time.monotonic()))
+            self._spin_until(lambda due=next_time: time.monotonic() >= due, max(0.0, next_time - time.monotonic()))
             next_time += period
             image = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB) if color == "rgb" else bgr
             header = Header(stamp=self.node.get_clock().now().to_msg(), frame_id=args.frame_id)

@@ -30,7 +30,7 @@ from pathlib import Path
 import yaml
 from rclpy.serialization import serialize_message
 from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 INTERFACE_PACKAGE = "dptracker_interfaces"
 INTERFACE_MESSAGES = ("Track", "TrackError")
@@ -191,7 +191,7 @@ class BagRecorder:
                 if self._timeout() == 0.0:
                     self._split()
             self._finish()
-        except Exception as error:   # disk full, folder removed...: stop recording, keep the node tracking
+        except Exception as error:  # noqa: BLE001  disk full, folder removed...: stop recording, keep tracking
             self.error = f"recording to {self.path} failed: {type(error).__name__}: {error}"
             with contextlib.suppress(Exception):
                 self._discard_segment(self._segment)

@@ -4,7 +4,8 @@ from __future__ import annotations
 import collections
 import threading
 import time
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 

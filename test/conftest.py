@@ -63,6 +63,7 @@ def tiny_checkpoint(tmp_path_factory):
 def reference_frames():
     """The frames of the official code's reference sequence, RGB."""
     from dptracker_core.images import read_rgb
+
     from reference_data import reference_path
 
     return [read_rgb(path) for path in sorted(reference_path('seq').glob('*.png'))]

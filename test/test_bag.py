@@ -68,7 +68,7 @@ def test_kill_9_loses_at_most_the_last_second(tiny_checkpoint, tmp_path):
         finally:
             peer.close()
     _, stamps = read_tracks(bag)
-    received = [(at, stamp_ns(t)) for at, t in zip(peer.track_received_at, peer.tracks)]
+    received = [(at, stamp_ns(t)) for at, t in zip(peer.track_received_at, peer.tracks, strict=True)]
     # 1 s of split period, plus scheduling slack on a busy machine.
     old_enough = {stamp for at, stamp in received if at < killed_at - 1.3}
     assert old_enough, "the test published too briefly"

@@ -32,7 +32,7 @@ def test_colcon_build_both_packages(tmp_path, venv_prefix):
            '--base-paths', 'src/dptracker_ros', 'src/dptracker_ros/dptracker_interfaces',
            '--event-handlers', 'console_cohesion+', 'desktop_notification-', 'status-', 'terminal_title-',
            '--cmake-args', f"-DPython3_EXECUTABLE={venv_prefix / 'bin' / 'python'}", '-DBUILD_TESTING=OFF']
-    r = subprocess.run(cmd, cwd=ws, env=env, capture_output=True, text=True, timeout=300)
+    r = subprocess.run(cmd, cwd=ws, env=env, check=False, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout[-6000:] + r.stderr[-3000:]
     assert 'Summary: 2 packages finished' in r.stdout, r.stdout[-3000:]
 
@@ -57,7 +57,7 @@ def test_colcon_build_both_packages(tmp_path, venv_prefix):
              'serialize_message(m.Track(state=m.Track.STATE_LOST)); '
              'print(m.__file__); print(dptracker_ros.__file__)')
     r = subprocess.run(['bash', '-c', f'source install/setup.bash && python -c "{probe}"'],
-                       cwd=ws, env=env, capture_output=True, text=True, timeout=60)
+                       cwd=ws, env=env, check=False, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stdout + r.stderr
     iface_file, ros_file = r.stdout.split()[-2:]
     assert iface_file.startswith(str(install / 'dptracker_interfaces')), r.stdout

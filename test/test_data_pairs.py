@@ -6,9 +6,18 @@ import pytest
 import torch
 
 from dptracker_core.data.datasets import SequenceInfo, SyntheticNightDataset, TrackingDataset
-from dptracker_core.data.pairs import (CropConfig, ProcessingConfig, SamplingConfig,
-                                       TrackingPairDataset, crop_around, gaussian_heatmap, gaussian_radius,
-                                       process_pair, sample_causal_pair, worker_seed)
+from dptracker_core.data.pairs import (
+    CropConfig,
+    ProcessingConfig,
+    SamplingConfig,
+    TrackingPairDataset,
+    crop_around,
+    gaussian_heatmap,
+    gaussian_radius,
+    process_pair,
+    sample_causal_pair,
+    worker_seed,
+)
 from dptracker_core.synthetic import NightSequenceConfig
 from dptracker_core.tracker import TrackerConfig
 from dptracker_core.tracker.crop import IMAGENET_MEAN, IMAGENET_STD, sample_target

@@ -6,8 +6,18 @@ import cv2
 import numpy as np
 import pytest
 
-from dptracker_core.data.datasets import (Bdd100k, Coco, DatasetError, ExDark, Got10k, LaSOT, Shift,
-                                          SyntheticNightDataset, TrackingNet, build_dataset)
+from dptracker_core.data.datasets import (
+    Bdd100k,
+    Coco,
+    DatasetError,
+    ExDark,
+    Got10k,
+    LaSOT,
+    Shift,
+    SyntheticNightDataset,
+    TrackingNet,
+    build_dataset,
+)
 from dptracker_core.synthetic import NightSequenceConfig
 
 BOXES = np.array([[10, 12, 20, 16], [11, 12, 20, 16], [0, 0, 0, 0], [13, 14, 18, 15]], np.float32)
@@ -75,6 +85,7 @@ def test_lasot_reads_occlusion_and_out_of_view(tmp_path):
     assert dataset.sequence_info(0).visible.tolist() == [True, False, False, False]
     frames, boxes, _ = dataset.get_frames(0, [1])
     assert red(frames[0]) == pytest.approx(100, abs=2)
+    np.testing.assert_array_equal(boxes, BOXES[1:2])
     (sequence / "out_of_view.txt").write_text("0,1,0")
     with pytest.raises(DatasetError, match="out_of_view.txt"):
         LaSOT(tmp_path).sequence_info(0)
@@ -107,7 +118,7 @@ def test_coco_gives_one_still_sequence_per_object_and_skips_crowd_and_tiny(tmp_p
     dataset = Coco(tmp_path)
     assert len(dataset) == 1 and not dataset.is_video
     frames, boxes, visible = dataset.get_frames(0, [0, 0])
-    assert len(frames) == 2 and red(frames[1]) == pytest.approx(90, abs=2)
+    assert len(frames) == 2 and red(frames[1]) == pytest.approx(90, abs=2) and visible.tolist() == [True, True]
     np.testing.assert_array_equal(boxes, [[5, 6, 20, 10], [5, 6, 20, 10]])
     with pytest.raises(DatasetError, match="instances_val2017.json"):
         Coco(tmp_path, split="val2017")

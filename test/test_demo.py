@@ -16,7 +16,7 @@ pytestmark = pytest.mark.ros
 
 
 def run_demo(venv_python, *args, timeout=240):
-    return subprocess.run([str(venv_python.with_name("dptracker-demo")), *map(str, args)],
+    return subprocess.run([str(venv_python.with_name("dptracker-demo")), *map(str, args)], check=False,
                           capture_output=True, text=True, timeout=timeout)
 
 
@@ -31,7 +31,7 @@ def test_demo_matches_the_tracker_run_directly(venv_python, tiny_checkpoint, tmp
         assert (out / summary[key].split(str(out) + "/")[-1]).exists(), key
     bag = read_bag(out / "bag")
     index_of = {stamp: index for index, stamp in enumerate(summary["image_stamps_ns"])}
-    tracked = [(index_of[int(s)], box) for s, box, track_id in zip(bag.stamps_ns, bag.boxes, bag.track_ids)
+    tracked = [(index_of[int(s)], box) for s, box, track_id in zip(bag.stamps_ns, bag.boxes, bag.track_ids, strict=True)
                if track_id != 0]
     assert len(tracked) == summary["frames_tracked"] >= 15
     frames = read_clip(out / "clip")

@@ -4,11 +4,12 @@ import json
 
 import numpy as np
 import pytest
-from fixtures.eval.synthetic_benchmark import drifting_boxes, write_box_file, write_frames, write_uav_benchmark
 
-from dptracker_core.eval.attributes import AttributeFileError
 from dptracker_core.box_files import BoxFileError, read_boxes
+from dptracker_core.eval.attributes import AttributeFileError
 from dptracker_core.eval.datasets import DatasetError, read_benchmark
+
+from fixtures.eval.synthetic_benchmark import drifting_boxes, write_box_file, write_frames, write_uav_benchmark
 
 
 def test_uavdark135_layout(tmp_path):

@@ -5,9 +5,10 @@ import math
 
 import numpy as np
 import pytest
-from fixtures.eval.synthetic_benchmark import write_box_file, write_uav_benchmark
 
 from dptracker_core.eval.cli import main
+
+from fixtures.eval.synthetic_benchmark import write_box_file, write_uav_benchmark
 
 SEQUENCE_LENGTHS = {"bike1": 7, "car2": 5, "girl3": 9}
 ATTRIBUTES = {"bike1": ["IV", "LAI"], "car2": ["LAI", "SO"], "girl3": []}
@@ -17,7 +18,7 @@ def reference_sequence_scores(ground_truth, predicted):
     """Plain-Python pysot OPE for one sequence: per-frame loops, no shared code with the toolkit."""
     frame_count = len(ground_truth)
     ious, errors, norm_errors = [], [], []
-    for (gx, gy, gw, gh), (px, py, pw, ph) in zip(ground_truth, predicted):
+    for (gx, gy, gw, gh), (px, py, pw, ph) in zip(ground_truth, predicted, strict=True):
         if gw > 0 and gh > 0:
             if pw > 0 and ph > 0:
                 iw = max(0.0, min(gx + gw, px + pw) - max(gx, px))

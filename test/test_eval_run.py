@@ -6,13 +6,14 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from fixtures.eval.synthetic_benchmark import drifting_boxes, write_uav_benchmark
 
 from dptracker_core.box_files import read_boxes
 from dptracker_core.eval.cli import build_parser, main, run_command
 from dptracker_core.eval.datasets import read_benchmark
 from dptracker_core.eval.metrics import mean_curves, sequence_curves
 from dptracker_core.eval.runner import run_benchmark
+
+from fixtures.eval.synthetic_benchmark import drifting_boxes, write_uav_benchmark
 
 FRAMES = 6
 

@@ -7,6 +7,7 @@ from dptracker_core.export.cli import main as export_main
 from dptracker_core.model import save_checkpoint
 from dptracker_core.tracker import Tracker
 from dptracker_core.tracker.registry import create_backend
+
 from reference_data import reference_model, run_sequence
 
 

@@ -85,21 +85,20 @@ def _spin_until(executor, predicate, timeout, what):
 def server(tmp_path, venv_python):
     script = tmp_path / 'fake_tracker.py'
     script.write_text(SERVER_SCRIPT)
-    log = open(tmp_path / 'fake_tracker.log', 'w+')
-    proc = subprocess.Popen([str(venv_python), str(script)], stdout=log, stderr=subprocess.STDOUT,
-                            env=dict(os.environ))
-    try:
-        yield proc
-    finally:
-        proc.terminate()
+    with open(tmp_path / 'fake_tracker.log', 'w+') as log:
+        proc = subprocess.Popen([str(venv_python), str(script)], stdout=log, stderr=subprocess.STDOUT,
+                                env=dict(os.environ))
         try:
-            proc.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=5)
-        log.seek(0)
-        output = log.read()
-        log.close()
+            yield proc
+        finally:
+            proc.terminate()
+            try:
+                proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout=5)
+            log.seek(0)
+            output = log.read()
         if output.strip():
             sys.stderr.write('--- fake_tracker output ---\n' + output)
 
@@ -130,9 +129,10 @@ def test_runs_in_private_network_namespace():
 
 
 def test_track_constants_and_fields():
+    from rclpy.serialization import deserialize_message, serialize_message
+
     from dptracker_interfaces.msg import Track, TrackError
     from dptracker_interfaces.srv import InitTrack
-    from rclpy.serialization import deserialize_message, serialize_message
 
     assert (Track.STATE_IDLE, Track.STATE_TRACKING, Track.STATE_LOST) == (0, 1, 2)
     t = Track(track_id=7, state=Track.STATE_LOST, x=1.5, y=2.5, width=30.0, height=40.0, score=0.25)

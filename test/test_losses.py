@@ -5,8 +5,16 @@ import pytest
 import torch
 from torch import nn
 
-from dptracker_core.train.losses import (LossWeights, TrackingLoss, activeness_loss, aligned_target_features,
-                                         djs_loss, focal_loss, giou_loss, mine_loss)
+from dptracker_core.train.losses import (
+    LossWeights,
+    TrackingLoss,
+    activeness_loss,
+    aligned_target_features,
+    djs_loss,
+    focal_loss,
+    giou_loss,
+    mine_loss,
+)
 
 
 def test_focal_loss_matches_hand_computation():
@@ -57,7 +65,7 @@ def test_mine_loss_pairs_each_search_map_with_the_next_template():
     template = torch.tensor([1.0, 2.0]).view(2, 1, 1, 1)
     search = torch.tensor([3.0, 4.0]).view(2, 1, 1, 1)
     # joint scores 3 and 8; rolled templates (2, 1) give marginal scores 6 and 4
-    softplus = lambda v: math.log1p(math.exp(v))  # noqa: E731
+    softplus = lambda v: math.log1p(math.exp(v))
     expected = (softplus(-3) + softplus(-8)) / 2 + (softplus(6) + softplus(4)) / 2
     assert mine_loss(_PairSum(), template, search).item() == pytest.approx(expected, rel=1e-6)
 

@@ -7,9 +7,17 @@ import numpy as np
 import pytest
 import torch
 
-from dptracker_core.model import (CheckpointError, CheckpointMismatchError, ModelInputError,
-                                  UnsafeCheckpointError, build_model, load_checkpoint, parameter_counts)
+from dptracker_core.model import (
+    CheckpointError,
+    CheckpointMismatchError,
+    ModelInputError,
+    UnsafeCheckpointError,
+    build_model,
+    load_checkpoint,
+    parameter_counts,
+)
 from dptracker_core.model.deform_conv import deform_conv2d
+
 from reference_data import filled_state_dict, forward_reference, manifest, write_official_checkpoint
 
 TOLERANCES = {"score_map": 5e-6, "size_map": 5e-6, "offset_map": 2e-5, "pred_boxes": 1e-5, "backbone_feat": 5e-5}

@@ -45,7 +45,7 @@ def test_tracks_have_frame_headers_and_tracker_api_boxes(running, tiny_checkpoin
 
     reference = Tracker.from_checkpoint(tiny_checkpoint, variant="t", color="bgr", num_threads=1)
     reference.initialize(frames[0], TARGET_BOX)
-    for frame, track in zip(frames[1:], tracks):
+    for frame, track in zip(frames[1:], tracks, strict=True):
         expected = reference.track(frame)
         assert track.track_id == track_id and track.header.frame_id == "test_camera"
         assert track.state == int(expected.state)
@@ -66,6 +66,7 @@ def test_compressed_frames_are_tracked(running):
 
     node, peer = running
     ok, jpeg = cv2.imencode(".jpg", moving_block_frame(0))
+    assert ok
     msg = CompressedImage(format="jpeg", data=jpeg.tobytes())
     msg.header.stamp = peer.stamp()
     track = peer.publish_and_wait_track(msg, node, publisher=peer.compressed_publisher)

@@ -5,8 +5,14 @@ import pytest
 from sensor_msgs.msg import CompressedImage, Image
 from std_msgs.msg import Header
 
-from dptracker_ros.conversions import (ENCODINGS, ImageConversionError, compressed_to_frame, frame_to_image,
-                                       image_to_frame, stamp_to_ns)
+from dptracker_ros.conversions import (
+    ENCODINGS,
+    ImageConversionError,
+    compressed_to_frame,
+    frame_to_image,
+    image_to_frame,
+    stamp_to_ns,
+)
 
 RNG = np.random.default_rng(7)
 BGR = RNG.integers(0, 256, (6, 8, 3), dtype=np.uint8)
@@ -67,10 +73,10 @@ def test_bgr8_is_a_view_without_copy():
 
 
 @pytest.mark.parametrize("change, reason", [
-    (dict(encoding="32FC1"), "unsupported encoding '32FC1'"),
-    (dict(step=10), "step 10 is smaller than width 8"),
-    (dict(data=bytes(100)), "data has 100 bytes, expected step 24 x height 6"),
-    (dict(height=0, data=b""), "empty image"),
+    ({"encoding": "32FC1"}, "unsupported encoding '32FC1'"),
+    ({"step": 10}, "step 10 is smaller than width 8"),
+    ({"data": bytes(100)}, "data has 100 bytes, expected step 24 x height 6"),
+    ({"height": 0, "data": b""}, "empty image"),
 ])
 def test_bad_images_raise_with_the_reason(change, reason):
     msg = message(BGR, "bgr8")
@@ -89,6 +95,7 @@ def test_yuv422_needs_even_width():
 @pytest.mark.parametrize("extension", [".png", ".jpg"])
 def test_compressed_decodes_to_bgr(extension):
     ok, data = cv2.imencode(extension, BGR)
+    assert ok
     frame = compressed_to_frame(CompressedImage(format=extension[1:], data=data.tobytes()))
     assert frame.color == "bgr" and frame.image.shape == BGR.shape
     if extension == ".png":

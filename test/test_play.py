@@ -9,9 +9,9 @@ import cv2
 import numpy as np
 import pytest
 
-from node_harness import NodeProcess
-
 from dptracker_ros.play import PlayError, read_frames
+
+from node_harness import NodeProcess
 
 PLAY = Path(sys.prefix) / "bin" / "dptracker-play"
 REPORT = Path(sys.prefix) / "bin" / "dptracker-bag-report"
@@ -35,11 +35,11 @@ def test_play_with_init_then_bag_report(night_sequence, tiny_checkpoint, tmp_pat
     with NodeProcess(tmp_path / "node.log", checkpoint=tiny_checkpoint, bag_path=bag, image_qos="reliable",
                      cle_threshold=20.0) as node:
         play = subprocess.run([str(PLAY), str(frames), "--ground-truth", str(annotation), "--init", "--rate", "4",
-                               "--wait", "90"], capture_output=True, text=True, timeout=180)
+                               "--wait", "90"], check=False, capture_output=True, text=True, timeout=180)
         assert play.returncode == 0, play.stdout + play.stderr + node.output()
         assert f"published {FRAMES} frames" in play.stderr
         assert node.stop(signal.SIGINT) == 0, node.output()
-    report = subprocess.run([str(REPORT), str(bag), "--out", str(tmp_path / "report")], capture_output=True,
+    report = subprocess.run([str(REPORT), str(bag), "--out", str(tmp_path / "report")], check=False, capture_output=True,
                             text=True, timeout=120)
     assert report.returncode == 0, report.stderr
     summary = json.loads((tmp_path / "report" / "summary.json").read_text())
@@ -58,7 +58,7 @@ def test_read_frames_from_a_video_file(tmp_path):
     writer.release()
     frames = list(read_frames(path))
     assert [f.shape for f in frames] == [(48, 64, 3)] * 3
-    assert [int(round(f.mean() / 10)) * 10 for f in frames] == [0, 120, 240]
+    assert [round(f.mean() / 10) * 10 for f in frames] == [0, 120, 240]
 
 
 def test_read_frames_refuses_what_it_cannot_play(tmp_path):

@@ -27,7 +27,7 @@ def _fake_path(tmp_path, tools):
 def _run(path, python=BASE_PYTHON):
     env = {'PATH': path, 'HOME': os.environ.get('HOME', '/root')}
     return subprocess.run(['/bin/bash', str(CHECK), python], env=env,
-                          capture_output=True, text=True, timeout=60)
+                          check=False, capture_output=True, text=True, timeout=60)
 
 
 def test_all_present(tmp_path):

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from dptracker_core.images import read_rgb
-from dptracker_core.tracker import (Tracker, TrackerConfig, TrackerInputError, TrackerNotInitializedError,
-                                    TrackState)
+from dptracker_core.tracker import Tracker, TrackerConfig, TrackerInputError, TrackerNotInitializedError, TrackState
 from dptracker_core.tracker.crop import sample_target
+
 from reference_data import reference_model, reference_path, run_sequence
 
 

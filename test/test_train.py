@@ -18,8 +18,14 @@ import yaml
 from dptracker_core.model import build_model
 from dptracker_core.model.checkpoint import read_checkpoint
 from dptracker_core.train.config import ConfigError, load_config
-from dptracker_core.train.trainer import (PROMPT_KEYS, RankBatchSampler, Trainer, configure_trainable,
-                                          set_train_mode, trainable_names)
+from dptracker_core.train.trainer import (
+    PROMPT_KEYS,
+    RankBatchSampler,
+    Trainer,
+    configure_trainable,
+    set_train_mode,
+    trainable_names,
+)
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -51,7 +57,7 @@ def run_cli(args: list[str], cwd: Path = REPO, torchrun: int = 0, timeout: float
                    "-m", "dptracker_core.train.cli", *args]
     else:
         command = [sys.executable, "-m", "dptracker_core.train.cli", *args]
-    result = subprocess.run(command, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+    result = subprocess.run(command, cwd=cwd, env=env, check=False, capture_output=True, text=True, timeout=timeout)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     return result
 
@@ -164,7 +170,7 @@ def test_trainer_combines_the_loss_terms_with_the_configured_weights(tmp_path):
 def test_rank_batches_partition_the_global_batch():
     shards = [list(RankBatchSampler(6, 3, r, 3)) for r in range(3)]
     for k in range(3):
-        assert sorted(sum((s[k] for s in shards), [])) == list(range(6 * k, 6 * k + 6))
+        assert sorted(item for s in shards for item in s[k]) == list(range(6 * k, 6 * k + 6))
     assert list(RankBatchSampler(4, 3, 1, 2, start=2)) == [[9, 11]]
     with pytest.raises(ValueError):
         RankBatchSampler(5, 1, 0, 2)
@@ -195,7 +201,7 @@ def test_two_process_gloo_run_equals_one_process_with_the_same_global_batch(tmp_
     assert (difference_sq / update_sq) ** 0.5 < 5e-3
     # Same losses, iteration by iteration (rank-averaged in the 2-process log).
     rows_one, rows_two = read_log(tmp_path / "one" / "log.csv"), read_log(tmp_path / "two" / "log.csv")
-    for a, b in zip(rows_one, rows_two):
+    for a, b in zip(rows_one, rows_two, strict=True):
         for column in ("loss/total", "loss/giou", "loss/l1", "loss/focal", "loss/activeness", "grad_norm"):
             assert float(a[column]) == pytest.approx(float(b[column]), rel=1e-3), (a["global_step"], column)
 
@@ -229,7 +235,7 @@ def test_resume_after_sigkill_continues_with_identical_losses(tmp_path):
     run_cli(["--config", str(config), "--output", str(killed), "--resume", "auto"])
     straight, resumed = read_log(tmp_path / "straight" / "log.csv"), read_log(killed / "log.csv")
     assert [r["global_step"] for r in resumed] == [str(s) for s in range(1, 13)]
-    for a, b in zip(straight, resumed):
+    for a, b in zip(straight, resumed, strict=True):
         for column in LOSS_COLUMNS + ("lr",):
             assert a[column] == b[column], (a["global_step"], column, a[column], b[column])
     final_straight = read_checkpoint(tmp_path / "straight" / "checkpoints" / "last.pth.tar")["net"]
@@ -268,10 +274,10 @@ def test_missing_dataset_root_is_a_clear_error(tmp_path):
     result = subprocess.run([sys.executable, "-m", "dptracker_core.train.cli", "--config",
                              str(REPO / "config" / "train_t.yaml"), "--root", f"lasot={tmp_path / 'absent'}",
                              "model.pretrained=null"],
-                            cwd=REPO, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(REPO)})
+                            cwd=REPO, check=False, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(REPO)})
     assert result.returncode == 2
     assert str(tmp_path / "absent") in result.stderr
     result = subprocess.run([sys.executable, "-m", "dptracker_core.train.cli", "--config",
                              str(REPO / "config" / "train_t.yaml"), f"model.pretrained={tmp_path / 'none.pth'}"],
-                            cwd=REPO, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(REPO)})
+                            cwd=REPO, check=False, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(REPO)})
     assert result.returncode == 2 and "none.pth" in result.stderr

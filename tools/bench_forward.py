@@ -40,7 +40,7 @@ def main():
         mask = model.ce_template_mask()
         with torch.inference_mode():
             active = model(template, search, mask)["active_blocks"]
-            wall, cpu = median_ms(lambda: model(template, search, ce_template_mask=mask), args.repeats)
+            wall, cpu = median_ms(lambda m=model, k=mask: m(template, search, ce_template_mask=k), args.repeats)
         extra = f", gated blocks run: {active}" if variant == "t" else ""
         print(f"DPTracker-{variant.upper()} forward: {wall:.1f} ms wall, {cpu:.1f} ms CPU (median of {args.repeats}){extra}")
 

@@ -14,9 +14,9 @@ import configparser
 import json
 from abc import ABC, abstractmethod
 from collections import OrderedDict, defaultdict
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -346,7 +346,7 @@ class ExDark(ImageObjects):
     format ('% bbGt version=3' then 'label left top width height ...' per object)."""
 
     name = "exdark"
-    IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp"}
+    IMAGE_SUFFIXES = frozenset({".jpg", ".jpeg", ".png", ".bmp"})
 
     def __init__(self, root: str | Path, images_dir: str = "ExDark", annotations_dir: str = "ExDark_Annno",
                  min_box_size: float = 8.0):
@@ -409,13 +409,13 @@ class SyntheticNightDataset(TrackingDataset):
     name = "synthetic"
 
     def __init__(self, num_sequences: int = 1000, seed: int = 0, num_worlds: int = 4,
-                 sequence: NightSequenceConfig = NightSequenceConfig(), min_visible_fraction: float = 0.5):
+                 sequence: NightSequenceConfig | None = None, min_visible_fraction: float = 0.5):
         if num_sequences < 1 or num_worlds < 1:
             raise DatasetError(f"synthetic: num_sequences ({num_sequences}) and num_worlds ({num_worlds}) must be >= 1")
         self.num_sequences = num_sequences
         self.seed = seed
         self.num_worlds = num_worlds
-        self.template = sequence
+        self.template = sequence or NightSequenceConfig()
         self.min_visible_fraction = min_visible_fraction
         self._sequences = _Cache(maxsize=16)
 

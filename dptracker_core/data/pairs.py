@@ -15,8 +15,8 @@ global batch see the same data, and a resumed run continues the same stream.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import cv2
 import numpy as np
@@ -158,7 +158,8 @@ def process_pair(frames: Sequence[np.ndarray], boxes: np.ndarray, config: Proces
             boxes[k, 0] = frame.shape[1] - boxes[k, 0] - boxes[k, 2]
             frames[k] = cv2.flip(frame, 1)
     sample = {}
-    for role, crop_config, frame, box in zip(("template", "search"), (config.template, config.search), frames, boxes):
+    for role, crop_config, frame, box in zip(("template", "search"), (config.template, config.search), frames, boxes,
+                                             strict=True):
         cropped = crop_around(frame, jitter_box(box, crop_config, rng), crop_config.factor, crop_config.size)
         if cropped is None:
             return None

@@ -75,7 +75,7 @@ def read_attribute_vector(att_dir, sequence):
     if not flags or any(flag not in ("0", "1") for flag in flags):
         raise AttributeFileError(f"{path}: expected a line of 0/1 flags")
     columns = _attribute_columns(att_dir, len(flags))
-    return frozenset(name for name, flag in zip(columns, flags) if flag == "1")
+    return frozenset(name for name, flag in zip(columns, flags, strict=True) if flag == "1")
 
 
 def read_benchmark_attributes(root, sequences, attribute_file=None):

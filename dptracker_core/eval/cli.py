@@ -12,9 +12,9 @@ import json
 import sys
 from pathlib import Path
 
+from ..box_files import BoxFileError
 from ..model import CheckpointError
 from .attributes import AttributeFileError
-from ..box_files import BoxFileError
 from .datasets import DatasetError, benchmark_layout, read_benchmark
 from .report import markdown_table, write_report
 from .results import MissingResultError, ResultFileError

@@ -33,8 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .attributes import read_benchmark_attributes
 from ..box_files import read_boxes
+from .attributes import read_benchmark_attributes
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 GROUNDTRUTH_NAMES = ("groundtruth.txt", "groundtruth_rect.txt")

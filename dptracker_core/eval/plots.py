@@ -7,10 +7,10 @@ As in pysot's ``draw_success_precision``, each legend entry reads
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from .metrics import NORM_PRECISION_THRESHOLDS, PRECISION_THRESHOLDS, SUCCESS_THRESHOLDS  # noqa: E402
+from .metrics import NORM_PRECISION_THRESHOLDS, PRECISION_THRESHOLDS, SUCCESS_THRESHOLDS
 
 CURVE_PLOTS = {
     "precision": ("Precision plots of OPE", "Location error threshold (px)", "Precision",

@@ -113,7 +113,7 @@ def write_report(dataset_name, sequences, results_dirs, out_dir, allow_missing=F
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     curves_by_tracker = {}
-    for tracker, results_dir in zip(_tracker_names(results_dirs), results_dirs):
+    for tracker, results_dir in zip(_tracker_names(results_dirs), results_dirs, strict=True):
         boxes = read_tracker_results(results_dir, sequences, allow_missing)
         curves_by_tracker[tracker] = evaluate_sequences(sequences, boxes, results_dir)
     metrics = {tracker: tracker_metrics(dataset_name, sequences, curves)

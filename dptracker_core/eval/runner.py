@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from ..images import read_rgb
 from ..box_files import write_boxes
+from ..images import read_rgb
 from .results import is_complete, result_path, time_path
 
 

@@ -15,10 +15,11 @@ Box convention: pixel (row i, column j) covers [j, j+1) x [i, i+1); a box is x, 
 """
 from __future__ import annotations
 
+import itertools
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
 from pathlib import Path
-from typing import Iterable, Iterator
 
 import cv2
 import numpy as np
@@ -121,7 +122,7 @@ class _Sprite:
 
 def _car_sprite(rng: np.random.Generator, paint: np.ndarray, length: float, lights_on: bool) -> _Sprite:
     aspect = rng.uniform(0.42, 0.5)
-    w, h = SPRITE_LENGTH, int(round(SPRITE_LENGTH * aspect))
+    w, h = SPRITE_LENGTH, round(SPRITE_LENGTH * aspect)
     c = 0.1 * h
     outline = np.array([[c, 0], [w - c, 0], [w, c], [w, h - c], [w - c, h], [c, h], [0, h - c], [0, c]],
                        np.float64)
@@ -258,7 +259,7 @@ def _draw_blocks(albedo: np.ndarray, rng: np.random.Generator, trees: list) -> N
             if kind == "buildings":
                 xs = np.sort(rng.uniform(x0 + 20, x1 - 20, rng.integers(0, 3)))
                 cuts_x = np.concatenate([[x0], xs, [x1]]).astype(int)
-                for xa, xb in zip(cuts_x[:-1], cuts_x[1:]):
+                for xa, xb in itertools.pairwise(cuts_x):
                     roof = rng.uniform(50, 170) * rng.uniform(0.85, 1.15, 3)
                     cv2.rectangle(albedo, (xa + 3, y0 + 3), (xb - 3, y1 - 3), _rgb(roof * 0.7), -1)
                     cv2.rectangle(albedo, (xa + 6, y0 + 6), (xb - 6, y1 - 6), _rgb(roof), -1)
@@ -298,7 +299,7 @@ def _street_trees(rng: np.random.Generator, trees: list) -> None:
 def _draw_canopy(canopy: np.ndarray, rng: np.random.Generator, x: float, y: float, r: float) -> None:
     """A tree crown: a darker rim around a lighter top, drawn into an RGBA image."""
     color = (25, 55, 28) * rng.uniform(0.7, 1.3, 3)
-    center = (int(round(x * 16)), int(round(y * 16)))
+    center = (round(x * 16), round(y * 16))
     cv2.circle(canopy, center, int(r * 16), (*_rgb(color * 0.7), 255), -1, cv2.LINE_AA, shift=4)
     cv2.circle(canopy, center, int(r * 12), (*_rgb(color), 255), -1, cv2.LINE_AA, shift=4)
 
@@ -510,7 +511,7 @@ class NightSequence:
         x, y, bw, bh = self.boxes.T
         dx = np.clip(0, margin - x, w - margin - (x + bw))
         dy = np.clip(0, margin - y, h - margin - (y + bh))
-        self._homographies = np.einsum("nij,njk->nik", np.stack([_translation(a, b) for a, b in zip(dx, dy)]),
+        self._homographies = np.einsum("nij,njk->nik", np.stack([_translation(a, b) for a, b in zip(dx, dy, strict=True)]),
                                        homographies)
         self.boxes = self._target_boxes()
         center = np.array([w / 2, h / 2])
@@ -538,7 +539,7 @@ class NightSequence:
         side = rng.choice([-1, 1], count) * rng.uniform(0.6, 1.2, count) * radius
         normal = np.stack([-np.sin(poses[:, 2]), np.cos(poses[:, 2])], 1)
         centers = poses[:, :2] + side[:, None] * normal
-        return [_Thing(_canopy_sprite(rng, r), np.tile([x, y, 0.0], (n, 1))) for (x, y), r in zip(centers, radius)]
+        return [_Thing(_canopy_sprite(rng, r), np.tile([x, y, 0.0], (n, 1))) for (x, y), r in zip(centers, radius, strict=True)]
 
     def _target_boxes(self) -> np.ndarray:
         sprite = self._target.sprite

@@ -11,7 +11,8 @@ were computed with them, and the official trainer crops with it too):
 from __future__ import annotations
 
 import math
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import cv2
 import numpy as np

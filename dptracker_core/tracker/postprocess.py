@@ -10,7 +10,7 @@ Each function reproduces ``lib/test/tracker/dptrack_{b,t}.py`` and
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 

@@ -12,7 +12,7 @@ import dataclasses
 import enum
 import math
 import os
-from typing import Sequence
+from collections.abc import Sequence
 
 import cv2
 import numpy as np
@@ -129,7 +129,7 @@ class Tracker:
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, variant: str = "t", backend: str = "torch",
                         device: str = "cpu", precision: str = "fp32", num_threads: int | None = 1,
-                        **kwargs) -> "Tracker":
+                        **kwargs) -> Tracker:
         """Build the network, load ``path`` and wrap it in the named backend.
 
         ``num_threads`` is the onnxruntime / OpenVINO session's thread count; the torch backend

@@ -10,8 +10,8 @@ the values this project's spec gives for DPTracker-T.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import torch
 import torch.nn.functional as F
@@ -93,7 +93,7 @@ def aligned_target_features(features: torch.Tensor, template_grid: int, search_g
     def span(start: int, length: int, limit: int) -> int:   # cells of a capped box inside a grid
         return max(0, min(length, template_grid, limit - start))
 
-    for i, ((tx, ty, tw, th), (sx, sy, sw, sh)) in enumerate(zip(t_cells, s_cells)):
+    for i, ((tx, ty, tw, th), (sx, sy, sw, sh)) in enumerate(zip(t_cells, s_cells, strict=True)):
         h = min(span(ty, th, template_grid), span(sy, sh, search_grid))
         w = min(span(tx, tw, template_grid), span(sx, sw, search_grid))
         aligned[i, :, ty:ty + h, tx:tx + w] = search[i, :, sy:sy + h, sx:sx + w]

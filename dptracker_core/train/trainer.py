@@ -374,9 +374,9 @@ class Trainer:
                             template_grid=net.config.template_grid, search_grid=net.config.search_grid)
         self.use_amp = config.train.amp and self.device.type == "cuda"
         if self.use_amp:
-            autocast = lambda: torch.autocast("cuda", dtype=torch.float16)   # noqa: E731
+            autocast = lambda: torch.autocast("cuda", dtype=torch.float16)
         elif config.train.cpu_bf16 and self.device.type == "cpu":
-            autocast = lambda: torch.autocast("cpu", dtype=torch.bfloat16)   # noqa: E731
+            autocast = lambda: torch.autocast("cpu", dtype=torch.bfloat16)
         else:
             autocast = nullcontext
         self.step_module = TrainingStep(net, loss, autocast)
@@ -479,7 +479,7 @@ class Trainer:
         keys = sorted(status)
         values = torch.tensor([status[k] for k in keys], dtype=torch.float64)
         dist.all_reduce(values)
-        return {k: float(v) / self.env.world for k, v in zip(keys, values)}
+        return {k: float(v) / self.env.world for k, v in zip(keys, values, strict=True)}
 
     def _to_device(self, batch: dict) -> dict:
         return {k: v.to(self.device, non_blocking=True) for k, v in batch.items()}
@@ -519,11 +519,11 @@ class Trainer:
                  f"{sum(p.numel() for p in self.net.parameters() if p.requires_grad):,} trainable parameters")
         stopped = False
         summary = {}
+        nw = config.data.num_workers
         while self.epoch < train.epochs and not stopped:
             self.dataset.set_epoch(self.epoch)
             sampler = RankBatchSampler(train.batch_size, self.iterations_per_epoch, self.env.rank,
                                        self.env.world, start=self.iteration)
-            nw = config.data.num_workers
             loader = torch.utils.data.DataLoader(
                 self.dataset, batch_sampler=sampler, num_workers=nw,
                 worker_init_fn=(lambda w: seed_everything(worker_seed(config.seed, self.env.rank, w, nw)))
