@@ -19,8 +19,8 @@ from pathlib import Path
 
 import cv2
 import rclpy
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -86,8 +86,8 @@ def draw_track(image, color: str, track: Track):
     canvas = cv2.cvtColor(image, cv2.COLOR_RGB2BGR) if color == "rgb" else image.copy()
     if track.state != Track.STATE_IDLE:
         drawn = (0, 220, 0) if track.state == Track.STATE_TRACKING else (0, 140, 255)
-        top_left = (int(round(track.x)), int(round(track.y)))
-        bottom_right = (int(round(track.x + track.width)), int(round(track.y + track.height)))
+        top_left = (round(track.x), round(track.y))
+        bottom_right = (round(track.x + track.width), round(track.y + track.height))
         cv2.rectangle(canvas, top_left, bottom_right, drawn, 2)
     label = f"{STATE_NAMES[track.state]} id {track.track_id} score {track.score:.2f}"
     cv2.putText(canvas, label, (8, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (255, 255, 255), 2, cv2.LINE_AA)

@@ -18,7 +18,7 @@ import os
 import pathlib
 
 import torch
-import torch.nn as nn
+from torch import nn
 
 from ..model import DPTracker, TokenStreams
 
@@ -74,7 +74,7 @@ class ExportedModel:
             {"suffix": self.suffix, "streams": list(self.streams), **extra}, indent=1))
 
     @classmethod
-    def read(cls, directory: str | os.PathLike) -> "ExportedModel":
+    def read(cls, directory: str | os.PathLike) -> ExportedModel:
         directory = pathlib.Path(directory)
         manifest = directory / "dptracker_export.json"
         if not manifest.is_file():

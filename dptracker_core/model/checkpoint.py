@@ -20,7 +20,7 @@ import os
 import pickle
 import types
 import zipfile
-from typing import Mapping
+from collections.abc import Mapping
 
 import numpy as np
 import torch

@@ -7,7 +7,6 @@ The numbers are those of the official experiment files (commit e791fab):
 from __future__ import annotations
 
 import dataclasses
-from typing import Tuple
 
 # The crops of the official experiment files (DATA.TEMPLATE / DATA.SEARCH): a square of side
 # ceil(sqrt(w*h) * FACTOR) around the target, resized to SIZE. The tracker, the training pairs and
@@ -34,11 +33,11 @@ class DPTrackerConfig:
     pretrain_grid: int = 14
     head_channels: int = 256
     # Blocks that carry prompt-feature interaction: (i + 1) % 3 == 0.
-    pfi_blocks: Tuple[int, ...] = (2, 5, 8, 11)
+    pfi_blocks: tuple[int, ...] = (2, 5, 8, 11)
     view_reduced_dim: int = 64
     pyramid_levels: int = 3
     # B: candidate elimination (OSTrack); T: AVTrack block gating.
-    ce_blocks: Tuple[int, ...] = ()
+    ce_blocks: tuple[int, ...] = ()
     ce_keep_ratio: float = 1.0
     gated_from_block: int | None = None
     # Prompt switches of the paper's Table II ablation.

@@ -19,8 +19,8 @@ from __future__ import annotations
 import math
 
 import torch
-import torch.nn as nn
 import torch.nn.functional as F
+from torch import nn
 
 
 def _tap_grid(out_size: int, kernel: int, stride: int, padding: int, dilation: int,

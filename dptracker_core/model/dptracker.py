@@ -21,8 +21,8 @@ import math
 from typing import NamedTuple
 
 import torch
-import torch.nn as nn
 import torch.nn.functional as F
+from torch import nn
 
 from .config import DPTrackerConfig
 from .head import CenterHead

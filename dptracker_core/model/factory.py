@@ -2,13 +2,13 @@
 from __future__ import annotations
 
 import os
-from typing import Mapping
+from collections.abc import Mapping
 
 import torch
-import torch.nn as nn
+from torch import nn
 
 from .checkpoint import CheckpointMismatchError, read_checkpoint, state_dict_of
-from .config import DPTrackerConfig, VARIANTS, variant_config
+from .config import VARIANTS, DPTrackerConfig, variant_config
 from .dptracker import DPTracker
 
 # Training-only weights that an inference model may leave out.
@@ -74,8 +74,8 @@ def load_checkpoint(model: DPTracker, path: str | os.PathLike, strict: bool = Tr
     if problems and strict:
         hint = _fitting_variant(state_dict)
         config = model.config
-        message = [f"{path} does not fit DPTracker-{config.name.upper()} "
-                   f"(pfi={config.pfi}, pip={config.pip}, dvp={config.dvp}):", *problems]
+        message = [(f"{path} does not fit DPTracker-{config.name.upper()} "
+                    f"(pfi={config.pfi}, pip={config.pip}, dvp={config.dvp}):"), *problems]
         if hint:
             message.append(f"the keys fit {hint}")
         raise CheckpointMismatchError("\n  ".join(message))

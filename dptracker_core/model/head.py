@@ -1,8 +1,10 @@
 """OSTrack's centre head: score, size and offset maps over the search token grid."""
 from __future__ import annotations
 
+import itertools
+
 import torch
-import torch.nn as nn
+from torch import nn
 
 
 def _conv_bn_relu(in_channels: int, out_channels: int) -> nn.Sequential:
@@ -12,7 +14,7 @@ def _conv_bn_relu(in_channels: int, out_channels: int) -> nn.Sequential:
 
 def _branch(prefix: str, in_channels: int, channels: int, out_channels: int) -> dict[str, nn.Module]:
     widths = [in_channels, channels, channels // 2, channels // 4, channels // 8]
-    layers = {f"conv{i + 1}_{prefix}": _conv_bn_relu(a, b) for i, (a, b) in enumerate(zip(widths, widths[1:]))}
+    layers = {f"conv{i + 1}_{prefix}": _conv_bn_relu(a, b) for i, (a, b) in enumerate(itertools.pairwise(widths))}
     layers[f"conv5_{prefix}"] = nn.Conv2d(widths[-1], out_channels, kernel_size=1)
     return layers
 
@@ -54,7 +56,7 @@ class CenterHead(nn.Module):
         return x
 
     def forward(self, search_tokens: torch.Tensor) -> dict[str, torch.Tensor]:
-        batch, length, channels = search_tokens.shape
+        batch, _, channels = search_tokens.shape
         x = search_tokens.transpose(1, 2).reshape(batch, channels, self.feat_size, self.feat_size)
         score_map = _clamped_sigmoid(self._run("ctr", x))
         size_map = _clamped_sigmoid(self._run("size", x))

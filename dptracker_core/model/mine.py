@@ -7,7 +7,7 @@ has it only when built with ``mine=True`` so that training checkpoints round-tri
 from __future__ import annotations
 
 import torch
-import torch.nn as nn
+from torch import nn
 
 
 class GlobalStatisticsNetwork(nn.Module):

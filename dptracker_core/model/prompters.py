@@ -6,7 +6,7 @@ State-dict names follow the official code (``illumination_prompter``,
 from __future__ import annotations
 
 import torch
-import torch.nn as nn
+from torch import nn
 
 from .deform_conv import OffsetDeformConv2d
 
@@ -71,7 +71,7 @@ class LaplacianPyramid(nn.Module):
         self.upsample_layers = nn.ModuleList(Upsample(channels) for _ in range(levels - 1))
 
     def forward(self, gaussian: list[torch.Tensor]) -> list[torch.Tensor]:
-        detail = [fine - up(coarse) for fine, coarse, up in zip(gaussian, gaussian[1:], self.upsample_layers)]
+        detail = [fine - up(coarse) for fine, coarse, up in zip(gaussian[:-1], gaussian[1:], self.upsample_layers, strict=True)]
         return detail + [gaussian[-1]]
 
 
@@ -104,7 +104,7 @@ class IlluminationPrompter(nn.Module):
             for i, width in enumerate(widths))
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
-        bands = [proj(level) for proj, level in zip(self.proj, self.pyramid(image))]
+        bands = [proj(level) for proj, level in zip(self.proj, self.pyramid(image), strict=True)]
         return torch.cat(bands, dim=1).flatten(2).transpose(1, 2)
 
 

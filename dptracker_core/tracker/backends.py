@@ -116,7 +116,7 @@ class OnnxRuntimeBackend(GraphBackend):
         return self.template.run(None, {"template": template})
 
     def _run_search(self, inputs):
-        return self.search.run(None, dict(zip(self._search_inputs, inputs)))
+        return self.search.run(None, dict(zip(self._search_inputs, inputs, strict=True)))
 
 
 OPENVINO_PRECISIONS = {"fp32": "f32", "bf16": "bf16", "fp16": "f16"}
