@@ -1,24 +1,24 @@
 """The DPTracker per-frame tracker and its inference backends."""
 from .backends import HeadMaps, InferenceBackend, TorchBackend
 from .tracker import (
-                      Tracker,
-                      TrackerConfig,
-                      TrackerInputError,
-                      TrackerNotInitializedError,
-                      TrackResult,
-                      TrackState,
-                      set_torch_threads,
+    Tracker,
+    TrackerConfig,
+    TrackerInputError,
+    TrackerNotInitializedError,
+    TrackResult,
+    TrackState,
+    set_torch_threads,
 )
 
 __all__ = [
-                      "HeadMaps",
-                      "InferenceBackend",
-                      "TorchBackend",
-                      "TrackResult",
-                      "TrackState",
-                      "Tracker",
-                      "TrackerConfig",
-                      "TrackerInputError",
-                      "TrackerNotInitializedError",
-                      "set_torch_threads",
+    "HeadMaps",
+    "InferenceBackend",
+    "TorchBackend",
+    "TrackResult",
+    "TrackState",
+    "Tracker",
+    "TrackerConfig",
+    "TrackerInputError",
+    "TrackerNotInitializedError",
+    "set_torch_threads",
 ]
