@@ -1,6 +1,6 @@
 # DPTracker-ROS developer entry points.
 #   make setup   create/refresh .venv (idempotent; seconds when nothing changed)
-#   make test    setup, then pytest inside a private network namespace
+#   make test    setup, ruff (config in ruff.toml), then pytest inside a private network namespace
 #   make demo    setup, then the night-flight demo through ROS 2 (VIDEO=clip BOX=x,y,w,h for your own)
 # PYTEST_ARGS is passed to pytest, e.g.  make test PYTEST_ARGS="-k dds -x"
 
@@ -20,6 +20,7 @@ setup:
 	@PYTHON=$(PYTHON) VENV=$(abspath $(VENV)) tools/setup_venv.sh
 
 test: setup
+	$(VENV)/bin/ruff check .
 	tools/netns_run.sh $(VENV)/bin/python -m pytest test -q $(PYTEST_ARGS)
 
 demo: setup
