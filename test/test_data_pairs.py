@@ -1,6 +1,7 @@
 """Pair sampling and processing (OSTrack's causal sampler and STARK processing)."""
 from dataclasses import replace
 
+import cv2
 import numpy as np
 import pytest
 import torch
@@ -80,20 +81,30 @@ def test_crop_maps_the_box_onto_the_target_and_pads_with_zeros():
 
 
 def test_training_crops_are_the_trackers_crops_of_the_same_box():
-    """The defaults are the tracker's factors and sizes, and a pair without augmentation shows the
-    network the very pixels the tracker's crop of the same box gives (borders included)."""
+    """Training cuts the tracker's square: same factors and sizes by default, and for the same box the
+    same corner and scale, with pixels equal up to interpolation rounding. The one difference is the
+    official quirk at the right/bottom border: the tracker's crop drops the image's last column and row."""
     tracker = TrackerConfig()
     defaults = ProcessingConfig()
     assert (defaults.template.factor, defaults.template.size) == (tracker.template_factor, tracker.template_size)
     assert (defaults.search.factor, defaults.search.size) == (tracker.search_factor, tracker.search_size)
     rng = np.random.default_rng(4)
-    image = rng.integers(0, 256, (120, 160, 3), dtype=np.uint8)
-    for box in ([60.3, 40.7, 24.2, 18.9], [2.0, 3.0, 30.0, 20.0], [130.0, 95.0, 28.0, 24.0]):
-        boxes = np.array([box, box])
-        sample = process_pair([image, image], boxes, NO_RANDOM_AUGMENTATION, np.random.default_rng(0))
-        for role, crop in (("template", NO_RANDOM_AUGMENTATION.template), ("search", NO_RANDOM_AUGMENTATION.search)):
-            expected = sample_target(image, box, crop.factor, crop.size).patch
-            np.testing.assert_allclose(denormalize(sample[f"{role}_images"]), expected, rtol=0, atol=1e-3)
+    image = cv2.GaussianBlur(rng.integers(0, 256, (120, 160, 3), dtype=np.uint8), (0, 0), 3)
+    height, width = image.shape[:2]
+    boxes = ([60.3, 40.7, 24.2, 18.9], [2.0, 3.0, 30.0, 20.0], [70.0, 50.0, 4.5, 6.2], [130.0, 95.0, 28.0, 24.0])
+    for box in boxes:
+        for factor, size in ((tracker.template_factor, tracker.template_size),
+                             (tracker.search_factor, tracker.search_size)):
+            official = sample_target(image, box, factor, size)
+            crop, origin, scale = crop_around(image, np.array(box), factor, size)
+            assert (official.x1, official.y1) == tuple(origin) and official.resize_factor == scale
+            # Source position of each crop pixel (cv2.resize's grid); the last column/row is the quirk.
+            source = (np.arange(size) + 0.5) / scale - 0.5
+            away = ((source + origin[1] < height - 2)[:, None] & (source + origin[0] < width - 2)[None, :])
+            difference = np.abs(official.patch.astype(int) - crop.astype(int))
+            assert difference[away].max() <= 3, (box, factor)
+            reaches_border = (official.x1 + official.crop_size > width) or (official.y1 + official.crop_size > height)
+            assert (difference.max() > 3) == reaches_border, (box, factor)
 
 
 def test_cornernet_radius_and_heatmap_match_hand_computation():

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from ..model.config import PATCH_SIZE, SEARCH_FACTOR, SEARCH_SIZE, TEMPLATE_FACTOR, TEMPLATE_SIZE
-from ..tracker.crop import normalize, sample_target
+from ..tracker.crop import normalize
 from .datasets import TrackingDataset
 
 
@@ -88,20 +88,25 @@ def jitter_box(box: np.ndarray, crop: CropConfig, rng: np.random.Generator) -> n
 
 
 def crop_around(image: np.ndarray, box: np.ndarray, factor: float, size: int) -> tuple[np.ndarray, np.ndarray, float] | None:
-    """The tracker's crop (``tracker.crop.sample_target``, as the official trainer crops): a square of
-    side ceil(sqrt(w*h) * factor) centred on `box`, zero-padded, resized to `size`; None for a box too
-    small or not finite.
+    """Square crop of side ceil(sqrt(w*h) * factor) centred on `box`, zero-padded, resized to `size`.
 
     Returns the crop, its origin (x1, y1) in the image and the resize factor; a point p of the
     image lands at (p - origin) * factor in the crop (continuous pixel-corner coordinates).
+    The tracker's crop (``tracker.crop.sample_target``) of the same box has the same square, origin
+    and factor; one affine warp here does crop, padding and resize in one pass, so pixel values
+    agree up to interpolation rounding, and this crop also reads the image's last row and column,
+    which the official crop drops at the right/bottom border (test_data_pairs checks both).
     """
-    if not np.isfinite(box).all() or box[2] * box[3] <= 0:
+    crop_size = np.ceil(np.sqrt(box[2] * box[3]) * factor)
+    if not np.isfinite(crop_size) or crop_size < 1:
         return None
-    try:
-        crop = sample_target(image, box, factor, size)
-    except ValueError:   # crop side below one pixel
-        return None
-    return crop.patch, np.array([crop.x1, crop.y1], np.float64), crop.resize_factor
+    origin = np.round(box[:2] + box[2:] / 2 - crop_size / 2)
+    scale = size / crop_size
+    # Same sampling grid as cv2.resize of the padded square.
+    offset = (0.5 - origin) * scale - 0.5
+    warp = np.array([[scale, 0, offset[0]], [0, scale, offset[1]]])
+    crop = cv2.warpAffine(image, warp, (size, size), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    return crop, origin, scale
 
 
 def shows_enough_image(origin: np.ndarray, scale: float, image_shape: tuple, size: int, stride: int) -> bool:

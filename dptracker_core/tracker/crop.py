@@ -1,8 +1,8 @@
-"""The official tracker's crop and normalisation (also the training pairs' crop, ``data.pairs``).
+"""The official tracker's crop and normalisation (the normalisation of the training pairs too).
 
 ``sample_target`` reproduces ``sample_target`` of the official
 ``lib/train/data/processing_utils.py``, quirks included (the published results
-were computed with them, and the official trainer crops with it too):
+were computed with them; ``data.pairs.crop_around`` cuts the same square):
 
 * the crop corner uses Python's round-half-even;
 * the right/bottom padding is one pixel too large (``x2 - W + 1``), so the last
