@@ -6,7 +6,7 @@ import pytest
 
 from node_harness import NodeProcess, RosPeer, moving_block_frame
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 # The tests wait for each frame's Track: best-effort images may be lost on a loaded machine.
 RELIABLE_IMAGES = {"image_qos": "reliable"}
 

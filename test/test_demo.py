@@ -20,6 +20,7 @@ def run_demo(venv_python, *args, timeout=240):
                           capture_output=True, text=True, timeout=timeout)
 
 
+@pytest.mark.slow
 def test_demo_matches_the_tracker_run_directly(venv_python, tiny_checkpoint, tmp_path):
     checkpoint = tiny_checkpoint
     out = tmp_path / "demo"

@@ -10,6 +10,8 @@ from dptracker_core.tracker.registry import create_backend
 
 from reference_data import reference_model, run_sequence
 
+pytestmark = pytest.mark.slow   # exports four graphs (about 75 s)
+
 
 @pytest.fixture(scope="module", params=["t", "b"])
 def exported(request, tmp_path_factory):

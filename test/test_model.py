@@ -84,6 +84,7 @@ def test_zeroed_pfi_scalars_change_the_output(variant, loaded_model):
     assert (before - after).abs().max() > 1e-4
 
 
+@pytest.mark.slow
 def test_prompt_free_model_loads_base_checkpoint(variant, tmp_path):
     base = {k: v for k, v in filled_state_dict(variant).items() if not any(p in k for p in PROMPT_KEY_PARTS)}
     path = tmp_path / "base.pth.tar"

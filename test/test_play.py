@@ -29,6 +29,7 @@ def night_sequence(tmp_path_factory):
 
 
 @pytest.mark.ros
+@pytest.mark.slow
 def test_play_with_init_then_bag_report(night_sequence, tiny_checkpoint, tmp_path):
     frames, annotation = night_sequence
     bag = tmp_path / "run_bag"

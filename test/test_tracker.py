@@ -12,7 +12,7 @@ from dptracker_core.tracker.crop import sample_target
 from reference_data import reference_model, reference_path, run_sequence
 
 
-@pytest.fixture(scope="module", params=["b", "t"])
+@pytest.fixture(scope="module", params=[pytest.param("b", marks=pytest.mark.slow), "t"])
 def variant_model(request):
     return request.param, reference_model(request.param)
 

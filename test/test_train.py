@@ -176,6 +176,7 @@ def test_rank_batches_partition_the_global_batch():
         RankBatchSampler(5, 1, 0, 2)
 
 
+@pytest.mark.slow
 def test_two_process_gloo_run_equals_one_process_with_the_same_global_batch(tmp_path):
     # MINE's mismatched pairs are formed within each rank's local batch (as officially), which
     # makes that one term depend on the split: it is switched off here; BatchNorms are synchronised.
@@ -208,6 +209,7 @@ def test_two_process_gloo_run_equals_one_process_with_the_same_global_batch(tmp_
 
 # --------------------------------------------------------------------------- resume
 
+@pytest.mark.slow
 def test_resume_after_sigkill_continues_with_identical_losses(tmp_path):
     config = tiny_config(tmp_path, train={"epochs": 4, "batch_size": 2, "num_threads": 1, "progress": False},
                          data={"datasets": [{"name": "synthetic", "options": {
@@ -243,6 +245,7 @@ def test_resume_after_sigkill_continues_with_identical_losses(tmp_path):
     assert all(torch.equal(final_straight[k], final_resumed[k]) for k in final_straight)
 
 
+@pytest.mark.slow
 def test_time_box_checkpoints_mid_epoch_and_resumes(tmp_path):
     config = tiny_config(tmp_path, train={"epochs": 2, "batch_size": 2, "num_threads": 1, "progress": False,
                                           "max_minutes": 1e-4})
@@ -270,6 +273,7 @@ def test_config_files_load_and_reject_typos(tmp_path):
         load_config(REPO / "config" / "train_t.yaml", [], ["nosuch=/x"])
 
 
+@pytest.mark.slow
 def test_missing_dataset_root_is_a_clear_error(tmp_path):
     result = subprocess.run([sys.executable, "-m", "dptracker_core.train.cli", "--config",
                              str(REPO / "config" / "train_t.yaml"), "--root", f"lasot={tmp_path / 'absent'}",
