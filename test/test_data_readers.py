@@ -1,5 +1,6 @@
 """Each training-set reader on a tiny fixture in the dataset's real on-disk layout."""
 import json
+import pickle
 from pathlib import Path
 
 import cv2
@@ -184,3 +185,24 @@ def test_synthetic_dataset_and_build_dataset_by_name(tmp_path):
     assert dataset.sequence_names()[2] == "synth_night_00007"
     with pytest.raises(DatasetError, match="unknown dataset"):
         build_dataset("imagenet", root=tmp_path)
+
+
+def test_caches_belong_to_each_reader_and_travel_with_it(tmp_path):
+    """Per-object caches (not lru_cache on methods): a second reader of the same folder reads the files
+    again, and a pickled reader (as DataLoader workers receive it) keeps working."""
+    sequence = tmp_path / "airplane" / "airplane-1"
+    for k in range(len(BOXES)):
+        write_image(sequence / "img" / f"{k + 1:08d}.jpg", 50 * (k + 1))
+    write_boxes(sequence / "groundtruth.txt")
+    (sequence / "full_occlusion.txt").write_text("0,0,0,0")
+    (sequence / "out_of_view.txt").write_text("0,0,0,0")
+    first = LaSOT(tmp_path)
+    assert first.sequence_info(0) is first.sequence_info(0)
+    (sequence / "full_occlusion.txt").write_text("1,0,0,0")
+    assert first.sequence_info(0).visible.tolist() == [True, True, False, True]   # cached
+    assert LaSOT(tmp_path).sequence_info(0).visible.tolist() == [False, True, False, True]
+    copy = pickle.loads(pickle.dumps(first))
+    np.testing.assert_array_equal(copy.sequence_info(0).boxes, first.sequence_info(0).boxes)
+    synthetic = SyntheticNightDataset(num_sequences=2, sequence=NightSequenceConfig(width=64, height=48, num_frames=2))
+    assert synthetic.sequence(1) is synthetic.sequence(1)
+    assert pickle.loads(pickle.dumps(synthetic)).sequence(1).frame(0).shape == (48, 64, 3)

@@ -130,7 +130,25 @@ class TrackingDataset(ABC):
 
 # --------------------------------------------------------------------------- videos
 
-class Got10k(TrackingDataset):
+class _AnnotatedVideos(TrackingDataset):
+    """Video readers with one annotation file set per sequence, parsed once per reader object."""
+
+    def __init__(self, names: list[str]):
+        self._names = names
+        self._infos = _Cache(maxsize=4096)
+
+    def sequence_names(self) -> list[str]:
+        return self._names
+
+    def sequence_info(self, seq_id: int) -> SequenceInfo:
+        return self._infos.get(seq_id, self._read_info)
+
+    @abstractmethod
+    def _read_info(self, seq_id: int) -> SequenceInfo:
+        """Parse sequence ``seq_id``'s annotation files."""
+
+
+class Got10k(_AnnotatedVideos):
     """GOT-10k train split: root/list.txt, root/GOT-10k_Train_000001/{00000001.jpg, groundtruth.txt,
     absence.label, cover.label, meta_info.ini}. Visible: present and cover > 0 (as OSTrack)."""
 
@@ -141,14 +159,7 @@ class Got10k(TrackingDataset):
         names = _names_from_file(Path(split_file) if split_file else self.root / "list.txt", "GOT-10k")
         for sequence in names:
             _existing_dir(self.root / sequence, "GOT-10k sequence")
-        self._names = names
-        self._infos = _Cache(maxsize=4096)
-
-    def sequence_names(self) -> list[str]:
-        return self._names
-
-    def sequence_info(self, seq_id: int) -> SequenceInfo:
-        return self._infos.get(seq_id, self._read_info)
+        super().__init__(names)
 
     def _read_info(self, seq_id: int) -> SequenceInfo:
         path = self.root / self._names[seq_id]
@@ -171,7 +182,7 @@ class Got10k(TrackingDataset):
         return read_rgb(self.root / self._names[seq_id] / f"{frame_id + 1:08d}.jpg")
 
 
-class LaSOT(TrackingDataset):
+class LaSOT(_AnnotatedVideos):
     """LaSOT: root/<class>/<class>-<n>/{img/00000001.jpg, groundtruth.txt, full_occlusion.txt,
     out_of_view.txt}. Visible: neither fully occluded nor out of view."""
 
@@ -188,17 +199,10 @@ class LaSOT(TrackingDataset):
             raise DatasetError(f"LaSOT: no <class>/<class>-<n> sequences under {self.root}")
         for sequence in names:
             _existing_dir(self._path(sequence), "LaSOT sequence")
-        self._names = names
-        self._infos = _Cache(maxsize=4096)
+        super().__init__(names)
 
     def _path(self, sequence: str) -> Path:
         return self.root / sequence.rsplit("-", 1)[0] / sequence
-
-    def sequence_names(self) -> list[str]:
-        return self._names
-
-    def sequence_info(self, seq_id: int) -> SequenceInfo:
-        return self._infos.get(seq_id, self._read_info)
 
     def _read_info(self, seq_id: int) -> SequenceInfo:
         path = self._path(self._names[seq_id])
@@ -211,7 +215,7 @@ class LaSOT(TrackingDataset):
         return read_rgb(self._path(self._names[seq_id]) / "img" / f"{frame_id + 1:08d}.jpg")
 
 
-class TrackingNet(TrackingDataset):
+class TrackingNet(_AnnotatedVideos):
     """TrackingNet: root/TRAIN_<k>/anno/<video>.txt and root/TRAIN_<k>/frames/<video>/<i>.jpg (i from 0)."""
 
     name = "trackingnet"
@@ -222,15 +226,8 @@ class TrackingNet(TrackingDataset):
                       if chunks is not None else sorted(self.root.glob("TRAIN_*")))
         if not chunk_dirs:
             raise DatasetError(f"TrackingNet: no TRAIN_<k> chunk under {self.root}")
-        self._names = [f"{chunk.name}/{anno.stem}" for chunk in chunk_dirs
-                       for anno in sorted(_existing_dir(chunk / "anno", "TrackingNet").glob("*.txt"))]
-        self._infos = _Cache(maxsize=4096)
-
-    def sequence_names(self) -> list[str]:
-        return self._names
-
-    def sequence_info(self, seq_id: int) -> SequenceInfo:
-        return self._infos.get(seq_id, self._read_info)
+        super().__init__([f"{chunk.name}/{anno.stem}" for chunk in chunk_dirs
+                          for anno in sorted(_existing_dir(chunk / "anno", "TrackingNet").glob("*.txt"))])
 
     def _read_info(self, seq_id: int) -> SequenceInfo:
         chunk, video = self._names[seq_id].split("/")
