@@ -72,9 +72,9 @@ _worker_tracker = None
 
 
 def _start_worker(tracker_factory):
-    import torch
+    from ..tracker import set_torch_threads
 
-    torch.set_num_threads(1)
+    set_torch_threads(1)   # one thread per worker process: the workers are the parallelism
     global _worker_tracker
     _worker_tracker = tracker_factory()
 
