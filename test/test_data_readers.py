@@ -74,13 +74,18 @@ def test_got10k_errors_name_the_path(tmp_path):
         Got10k(tmp_path)
 
 
-def test_lasot_reads_occlusion_and_out_of_view(tmp_path):
-    sequence = tmp_path / "airplane" / "airplane-1"
+def write_lasot_sequence(root: Path, full_occlusion: str, out_of_view: str) -> Path:
+    sequence = root / "airplane" / "airplane-1"
     for k in range(len(BOXES)):
         write_image(sequence / "img" / f"{k + 1:08d}.jpg", 50 * (k + 1))
     write_boxes(sequence / "groundtruth.txt")
-    (sequence / "full_occlusion.txt").write_text("0,0,0,1")
-    (sequence / "out_of_view.txt").write_text("0,1,0,0")
+    (sequence / "full_occlusion.txt").write_text(full_occlusion)
+    (sequence / "out_of_view.txt").write_text(out_of_view)
+    return sequence
+
+
+def test_lasot_reads_occlusion_and_out_of_view(tmp_path):
+    sequence = write_lasot_sequence(tmp_path, "0,0,0,1", "0,1,0,0")
     dataset = LaSOT(tmp_path)
     assert dataset.sequence_names() == ["airplane-1"]
     assert dataset.sequence_info(0).visible.tolist() == [True, False, False, False]
@@ -190,12 +195,7 @@ def test_synthetic_dataset_and_build_dataset_by_name(tmp_path):
 def test_caches_belong_to_each_reader_and_travel_with_it(tmp_path):
     """Per-object caches (not lru_cache on methods): a second reader of the same folder reads the files
     again, and a pickled reader (as DataLoader workers receive it) keeps working."""
-    sequence = tmp_path / "airplane" / "airplane-1"
-    for k in range(len(BOXES)):
-        write_image(sequence / "img" / f"{k + 1:08d}.jpg", 50 * (k + 1))
-    write_boxes(sequence / "groundtruth.txt")
-    (sequence / "full_occlusion.txt").write_text("0,0,0,0")
-    (sequence / "out_of_view.txt").write_text("0,0,0,0")
+    sequence = write_lasot_sequence(tmp_path, "0,0,0,0", "0,0,0,0")
     first = LaSOT(tmp_path)
     assert first.sequence_info(0) is first.sequence_info(0)
     (sequence / "full_occlusion.txt").write_text("1,0,0,0")
