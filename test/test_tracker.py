@@ -4,9 +4,17 @@ import json
 import cv2
 import numpy as np
 import pytest
+import torch
 
 from dptracker_core.images import read_rgb
-from dptracker_core.tracker import Tracker, TrackerConfig, TrackerInputError, TrackerNotInitializedError, TrackState
+from dptracker_core.tracker import (
+    Tracker,
+    TrackerConfig,
+    TrackerInputError,
+    TrackerNotInitializedError,
+    TrackState,
+    set_torch_threads,
+)
 from dptracker_core.tracker.crop import sample_target
 
 from reference_data import reference_model, reference_path, run_sequence
@@ -121,3 +129,27 @@ def test_reinitialize_starts_over(reference_frames, reference_init_box):
     first = run_sequence(tracker, reference_frames[:4], reference_init_box)
     second = run_sequence(tracker, reference_frames[:4], reference_init_box)
     np.testing.assert_array_equal(first, second)
+
+
+def test_colour_order_can_change_per_call(reference_frames, reference_init_box):
+    model = reference_model("t")
+    bgr_frames = [f[:, :, ::-1] for f in reference_frames[:4]]
+    by_construction = run_sequence(Tracker(model, color="bgr"), bgr_frames, reference_init_box)
+    tracker = Tracker(model)
+    tracker.initialize(bgr_frames[0], reference_init_box, color="bgr")
+    per_call = [list(reference_init_box)] + [list(tracker.track(f, color="bgr").box) for f in bgr_frames[1:]]
+    np.testing.assert_array_equal(per_call, by_construction)
+    assert tracker.color == "rgb"   # the call's order did not stick
+    with pytest.raises(ValueError, match="color must be"):
+        tracker.track(reference_frames[4], color="yuv")
+
+
+def test_loading_a_tracker_leaves_the_process_thread_count_alone(tiny_checkpoint):
+    before = torch.get_num_threads()
+    Tracker.from_checkpoint(tiny_checkpoint, num_threads=before + 1)
+    assert torch.get_num_threads() == before
+    set_torch_threads(before + 1)
+    try:
+        assert torch.get_num_threads() == before + 1
+    finally:
+        set_torch_threads(before)
