@@ -14,8 +14,8 @@ import argparse
 import math
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import cv2
 import numpy as np
@@ -26,15 +26,15 @@ from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import Image
 from std_msgs.msg import Header
 
-from dptracker_core.eval.boxes import read_boxes
+from dptracker_core.box_files import read_boxes
 from dptracker_interfaces.msg import Track
 from dptracker_interfaces.srv import InitTrack
 
 from .conversions import frame_to_image
+from .topics import GROUND_TRUTH_QOS
 
 IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff"}
 RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-GROUND_TRUTH_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 
 
 class PlayError(RuntimeError):
@@ -170,7 +170,7 @@ class Player:
         for index, bgr in enumerate(read_frames(args.source)):
             if args.max_frames is not None and index >= args.max_frames:
                 break
-            self._spin_until(lambda: time.monotonic() >= next_time, max(0.0, next_time - time.monotonic()))
+            self._spin_until(lambda due=next_time: time.monotonic() >= due, max(0.0, next_time - time.monotonic()))
             next_time += period
             image = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB) if color == "rgb" else bgr
             header = Header(stamp=self.node.get_clock().now().to_msg(), frame_id=args.frame_id)

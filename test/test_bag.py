@@ -4,9 +4,9 @@ import time
 
 import pytest
 
-from test_node_helpers import NodeProcess, RosPeer, moving_block_frame, tiny_checkpoint  # noqa: F401
+from node_harness import NodeProcess, RosPeer, moving_block_frame
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 # The tests wait for each frame's Track: best-effort images may be lost on a loaded machine.
 RELIABLE_IMAGES = {"image_qos": "reliable"}
 
@@ -28,7 +28,7 @@ def stamp_ns(msg):
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_every_published_track_is_in_the_bag_after(sig, tiny_checkpoint, tmp_path):  # noqa: F811
+def test_every_published_track_is_in_the_bag_after(sig, tiny_checkpoint, tmp_path):
     from rclpy.serialization import serialize_message
 
     bag = tmp_path / "tracks_bag"
@@ -51,7 +51,7 @@ def test_every_published_track_is_in_the_bag_after(sig, tiny_checkpoint, tmp_pat
     assert not [p for p in bag.iterdir() if p.is_dir()], "an open storage file was left behind"
 
 
-def test_kill_9_loses_at_most_the_last_second(tiny_checkpoint, tmp_path):  # noqa: F811
+def test_kill_9_loses_at_most_the_last_second(tiny_checkpoint, tmp_path):
     bag = tmp_path / "crash_bag"
     with NodeProcess(tmp_path / "node.log", checkpoint=tiny_checkpoint, bag_path=bag, **RELIABLE_IMAGES) as node:
         peer = RosPeer()
@@ -68,7 +68,7 @@ def test_kill_9_loses_at_most_the_last_second(tiny_checkpoint, tmp_path):  # noq
         finally:
             peer.close()
     _, stamps = read_tracks(bag)
-    received = [(at, stamp_ns(t)) for at, t in zip(peer.track_received_at, peer.tracks)]
+    received = [(at, stamp_ns(t)) for at, t in zip(peer.track_received_at, peer.tracks, strict=True)]
     # 1 s of split period, plus scheduling slack on a busy machine.
     old_enough = {stamp for at, stamp in received if at < killed_at - 1.3}
     assert old_enough, "the test published too briefly"

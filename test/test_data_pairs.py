@@ -1,15 +1,27 @@
 """Pair sampling and processing (OSTrack's causal sampler and STARK processing)."""
 from dataclasses import replace
 
+import cv2
 import numpy as np
 import pytest
 import torch
 
 from dptracker_core.data.datasets import SequenceInfo, SyntheticNightDataset, TrackingDataset
-from dptracker_core.data.pairs import (IMAGENET_MEAN, IMAGENET_STD, CropConfig, ProcessingConfig, SamplingConfig,
-                                       TrackingPairDataset, crop_around, gaussian_heatmap, gaussian_radius,
-                                       process_pair, sample_causal_pair, worker_seed)
-from dptracker_core.data.synthetic import NightSequenceConfig
+from dptracker_core.data.pairs import (
+    CropConfig,
+    ProcessingConfig,
+    SamplingConfig,
+    TrackingPairDataset,
+    crop_around,
+    gaussian_heatmap,
+    gaussian_radius,
+    process_pair,
+    sample_causal_pair,
+    worker_seed,
+)
+from dptracker_core.synthetic import NightSequenceConfig
+from dptracker_core.tracker import TrackerConfig
+from dptracker_core.tracker.crop import IMAGENET_MEAN, IMAGENET_STD, sample_target
 
 NO_RANDOM_AUGMENTATION = ProcessingConfig(
     template=CropConfig(factor=2.0, size=128, center_jitter=0.0, scale_jitter=0.0),
@@ -38,7 +50,7 @@ class StillImages(TrackingDataset):
 
 
 def denormalize(image: torch.Tensor) -> np.ndarray:
-    return (image.numpy().transpose(1, 2, 0) * IMAGENET_STD + IMAGENET_MEAN) * 255
+    return (image.numpy().transpose(1, 2, 0) * np.array(IMAGENET_STD) + np.array(IMAGENET_MEAN)) * 255
 
 
 def test_causal_pairs_are_visible_ordered_and_within_the_gap():
@@ -66,6 +78,33 @@ def test_crop_maps_the_box_onto_the_target_and_pads_with_zeros():
     assert cols.min() == pytest.approx(mapped[0], abs=1.5) and cols.max() + 1 == pytest.approx(mapped[0] + mapped[2], abs=1.5)
     assert rows.min() == pytest.approx(mapped[1], abs=1.5) and rows.max() + 1 == pytest.approx(mapped[1] + mapped[3], abs=1.5)
     assert (crop[:, : int(-origin[0] * scale) - 1] == 0).all()   # left of the image: zero padding
+
+
+def test_training_crops_are_the_trackers_crops_of_the_same_box():
+    """Training cuts the tracker's square: same factors and sizes by default, and for the same box the
+    same corner and scale, with pixels equal up to interpolation rounding. The one difference is the
+    official quirk at the right/bottom border: the tracker's crop drops the image's last column and row."""
+    tracker = TrackerConfig()
+    defaults = ProcessingConfig()
+    assert (defaults.template.factor, defaults.template.size) == (tracker.template_factor, tracker.template_size)
+    assert (defaults.search.factor, defaults.search.size) == (tracker.search_factor, tracker.search_size)
+    rng = np.random.default_rng(4)
+    image = cv2.GaussianBlur(rng.integers(0, 256, (120, 160, 3), dtype=np.uint8), (0, 0), 3)
+    height, width = image.shape[:2]
+    boxes = ([60.3, 40.7, 24.2, 18.9], [2.0, 3.0, 30.0, 20.0], [70.0, 50.0, 4.5, 6.2], [130.0, 95.0, 28.0, 24.0])
+    for box in boxes:
+        for factor, size in ((tracker.template_factor, tracker.template_size),
+                             (tracker.search_factor, tracker.search_size)):
+            official = sample_target(image, box, factor, size)
+            crop, origin, scale = crop_around(image, np.array(box), factor, size)
+            assert (official.x1, official.y1) == tuple(origin) and official.resize_factor == scale
+            # Source position of each crop pixel (cv2.resize's grid); the last column/row is the quirk.
+            source = (np.arange(size) + 0.5) / scale - 0.5
+            away = ((source + origin[1] < height - 2)[:, None] & (source + origin[0] < width - 2)[None, :])
+            difference = np.abs(official.patch.astype(int) - crop.astype(int))
+            assert difference[away].max() <= 3, (box, factor)
+            reaches_border = (official.x1 + official.crop_size > width) or (official.y1 + official.crop_size > height)
+            assert (difference.max() > 3) == reaches_border, (box, factor)
 
 
 def test_cornernet_radius_and_heatmap_match_hand_computation():

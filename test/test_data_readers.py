@@ -1,15 +1,25 @@
 """Each training-set reader on a tiny fixture in the dataset's real on-disk layout."""
 import json
+import pickle
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
-from dptracker_core.data.datasets import (Bdd100k, Coco, DatasetError, ExDark, Got10k, LaSOT, Shift,
-                                          SyntheticNightDataset, TrackingNet)
+from dptracker_core.data.datasets import (
+    Bdd100k,
+    Coco,
+    DatasetError,
+    ExDark,
+    Got10k,
+    LaSOT,
+    Shift,
+    SyntheticNightDataset,
+    TrackingNet,
+)
 from dptracker_core.data.registry import build_dataset
-from dptracker_core.data.synthetic import NightSequenceConfig
+from dptracker_core.synthetic import NightSequenceConfig
 
 BOXES = np.array([[10, 12, 20, 16], [11, 12, 20, 16], [0, 0, 0, 0], [13, 14, 18, 15]], np.float32)
 
@@ -64,18 +74,24 @@ def test_got10k_errors_name_the_path(tmp_path):
         Got10k(tmp_path)
 
 
-def test_lasot_reads_occlusion_and_out_of_view(tmp_path):
-    sequence = tmp_path / "airplane" / "airplane-1"
+def write_lasot_sequence(root: Path, full_occlusion: str, out_of_view: str) -> Path:
+    sequence = root / "airplane" / "airplane-1"
     for k in range(len(BOXES)):
         write_image(sequence / "img" / f"{k + 1:08d}.jpg", 50 * (k + 1))
     write_boxes(sequence / "groundtruth.txt")
-    (sequence / "full_occlusion.txt").write_text("0,0,0,1")
-    (sequence / "out_of_view.txt").write_text("0,1,0,0")
+    (sequence / "full_occlusion.txt").write_text(full_occlusion)
+    (sequence / "out_of_view.txt").write_text(out_of_view)
+    return sequence
+
+
+def test_lasot_reads_occlusion_and_out_of_view(tmp_path):
+    sequence = write_lasot_sequence(tmp_path, "0,0,0,1", "0,1,0,0")
     dataset = LaSOT(tmp_path)
     assert dataset.sequence_names() == ["airplane-1"]
     assert dataset.sequence_info(0).visible.tolist() == [True, False, False, False]
     frames, boxes, _ = dataset.get_frames(0, [1])
     assert red(frames[0]) == pytest.approx(100, abs=2)
+    np.testing.assert_array_equal(boxes, BOXES[1:2])
     (sequence / "out_of_view.txt").write_text("0,1,0")
     with pytest.raises(DatasetError, match="out_of_view.txt"):
         LaSOT(tmp_path).sequence_info(0)
@@ -108,7 +124,7 @@ def test_coco_gives_one_still_sequence_per_object_and_skips_crowd_and_tiny(tmp_p
     dataset = Coco(tmp_path)
     assert len(dataset) == 1 and not dataset.is_video
     frames, boxes, visible = dataset.get_frames(0, [0, 0])
-    assert len(frames) == 2 and red(frames[1]) == pytest.approx(90, abs=2)
+    assert len(frames) == 2 and red(frames[1]) == pytest.approx(90, abs=2) and visible.tolist() == [True, True]
     np.testing.assert_array_equal(boxes, [[5, 6, 20, 10], [5, 6, 20, 10]])
     with pytest.raises(DatasetError, match="instances_val2017.json"):
         Coco(tmp_path, split="val2017")
@@ -174,3 +190,19 @@ def test_synthetic_dataset_and_build_dataset_by_name(tmp_path):
     assert dataset.sequence_names()[2] == "synth_night_00007"
     with pytest.raises(DatasetError, match="unknown dataset"):
         build_dataset("imagenet", root=tmp_path)
+
+
+def test_caches_belong_to_each_reader_and_travel_with_it(tmp_path):
+    """Per-object caches (not lru_cache on methods): a second reader of the same folder reads the files
+    again, and a pickled reader (as DataLoader workers receive it) keeps working."""
+    sequence = write_lasot_sequence(tmp_path, "0,0,0,0", "0,0,0,0")
+    first = LaSOT(tmp_path)
+    assert first.sequence_info(0) is first.sequence_info(0)
+    (sequence / "full_occlusion.txt").write_text("1,0,0,0")
+    assert first.sequence_info(0).visible.tolist() == [True, True, False, True]   # cached
+    assert LaSOT(tmp_path).sequence_info(0).visible.tolist() == [False, True, False, True]
+    copy = pickle.loads(pickle.dumps(first))
+    np.testing.assert_array_equal(copy.sequence_info(0).boxes, first.sequence_info(0).boxes)
+    synthetic = SyntheticNightDataset(num_sequences=2, sequence=NightSequenceConfig(width=64, height=48, num_frames=2))
+    assert synthetic.sequence(1) is synthetic.sequence(1)
+    assert pickle.loads(pickle.dumps(synthetic)).sequence(1).frame(0).shape == (48, 64, 3)

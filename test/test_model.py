@@ -7,9 +7,17 @@ import numpy as np
 import pytest
 import torch
 
-from dptracker_core.model import (CheckpointError, CheckpointMismatchError, ModelInputError,
-                                  UnsafeCheckpointError, build_model, load_checkpoint, parameter_counts)
+from dptracker_core.model import (
+    CheckpointError,
+    CheckpointMismatchError,
+    ModelInputError,
+    UnsafeCheckpointError,
+    build_model,
+    load_checkpoint,
+    parameter_counts,
+)
 from dptracker_core.model.deform_conv import deform_conv2d
+
 from reference_data import filled_state_dict, forward_reference, manifest, write_official_checkpoint
 
 TOLERANCES = {"score_map": 5e-6, "size_map": 5e-6, "offset_map": 2e-5, "pred_boxes": 1e-5, "backbone_feat": 5e-5}
@@ -76,6 +84,7 @@ def test_zeroed_pfi_scalars_change_the_output(variant, loaded_model):
     assert (before - after).abs().max() > 1e-4
 
 
+@pytest.mark.slow
 def test_prompt_free_model_loads_base_checkpoint(variant, tmp_path):
     base = {k: v for k, v in filled_state_dict(variant).items() if not any(p in k for p in PROMPT_KEY_PARTS)}
     path = tmp_path / "base.pth.tar"
@@ -189,8 +198,7 @@ def test_deform_conv_matches_loop_reference(kernel, stride, padding):
 def test_head_at_peak_equals_full_maps(variant, peak):
     """Size and offset computed over the peak's receptive field only give the full maps' box,
     also at the grid's corners and edges (where the full maps' zero padding matters)."""
-    from dptracker_core.model.head import box_at_peak
-    from dptracker_core.tracker.backends import hann_window
+    from dptracker_core.model.head import box_at_peak, hann_window
     torch.manual_seed(0)
     model = build_model(variant)
     tokens = torch.randn(2, 256, model.config.embed_dim)

@@ -10,13 +10,13 @@ import cv2
 import numpy as np
 import pytest
 
-from test_node_helpers import TARGET_BOX, NodeProcess, RosPeer, moving_block_frame, tiny_checkpoint  # noqa: F401
+from node_harness import TARGET_BOX, NodeProcess, RosPeer, moving_block_frame
 
 pytestmark = pytest.mark.ros
 
 
 @pytest.fixture(scope="module")
-def running(tiny_checkpoint, tmp_path_factory):  # noqa: F811
+def running(tiny_checkpoint, tmp_path_factory):
     log = tmp_path_factory.mktemp("node") / "node.log"
     with NodeProcess(log, checkpoint=tiny_checkpoint, subscribe_compressed=True, image_qos="reliable") as node:
         peer = RosPeer()
@@ -27,7 +27,7 @@ def running(tiny_checkpoint, tmp_path_factory):  # noqa: F811
             peer.close()
 
 
-def test_tracks_have_frame_headers_and_tracker_api_boxes(running, tiny_checkpoint):  # noqa: F811
+def test_tracks_have_frame_headers_and_tracker_api_boxes(running, tiny_checkpoint):
     from std_msgs.msg import Header
 
     from dptracker_core.tracker import Tracker
@@ -45,7 +45,7 @@ def test_tracks_have_frame_headers_and_tracker_api_boxes(running, tiny_checkpoin
 
     reference = Tracker.from_checkpoint(tiny_checkpoint, variant="t", color="bgr", num_threads=1)
     reference.initialize(frames[0], TARGET_BOX)
-    for frame, track in zip(frames[1:], tracks):
+    for frame, track in zip(frames[1:], tracks, strict=True):
         expected = reference.track(frame)
         assert track.track_id == track_id and track.header.frame_id == "test_camera"
         assert track.state == int(expected.state)
@@ -66,6 +66,7 @@ def test_compressed_frames_are_tracked(running):
 
     node, peer = running
     ok, jpeg = cv2.imencode(".jpg", moving_block_frame(0))
+    assert ok
     msg = CompressedImage(format="jpeg", data=jpeg.tobytes())
     msg.header.stamp = peer.stamp()
     track = peer.publish_and_wait_track(msg, node, publisher=peer.compressed_publisher)

@@ -18,8 +18,14 @@ import yaml
 from dptracker_core.model import build_model
 from dptracker_core.model.checkpoint import read_checkpoint
 from dptracker_core.train.config import ConfigError, load_config
-from dptracker_core.train.trainer import (PROMPT_KEYS, RankBatchSampler, Trainer, configure_trainable,
-                                          set_train_mode, trainable_names)
+from dptracker_core.train.trainer import (
+    PROMPT_KEYS,
+    RankBatchSampler,
+    Trainer,
+    configure_trainable,
+    set_train_mode,
+    trainable_names,
+)
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -51,7 +57,7 @@ def run_cli(args: list[str], cwd: Path = REPO, torchrun: int = 0, timeout: float
                    "-m", "dptracker_core.train.cli", *args]
     else:
         command = [sys.executable, "-m", "dptracker_core.train.cli", *args]
-    result = subprocess.run(command, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+    result = subprocess.run(command, cwd=cwd, env=env, check=False, capture_output=True, text=True, timeout=timeout)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     return result
 
@@ -78,16 +84,38 @@ def test_prompt_mode_trains_exactly_the_official_prompt_parameters():
     frozen = [n for n, p in net.named_parameters() if not p.requires_grad]
     assert any("active_score_module" in n for n in frozen) and any(n.startswith("global_stat_x.") for n in frozen)
     assert any(n.startswith("box_head.") for n in frozen) and "backbone.patch_embed.proj.weight" in frozen
-    set_train_mode(net, "prompt")
+    set_train_mode(net, "prompt")   # as the official trainer: the whole network in training mode
+    assert all(module.training for module in net.modules())
+    set_train_mode(net, "prompt", frozen_modules_eval=True)
     assert net.backbone.training and net.backbone.view_prompter.training
     assert not net.box_head.training and not net.global_stat_x.training
 
 
+def head_batchnorm_statistics(net) -> dict[str, torch.Tensor]:
+    return {k: v.clone() for k, v in net.box_head.state_dict().items() if "running_" in k}
+
+
+@pytest.mark.parametrize("frozen_modules_eval", [False, True], ids=["official", "frozen_eval"])
+def test_prompt_step_moves_the_frozen_head_statistics_as_the_official_trainer(tmp_path, frozen_modules_eval):
+    config = load_config(tiny_config(tmp_path, mode="prompt", train={"frozen_modules_eval": frozen_modules_eval}))
+    trainer = Trainer(config)
+    before = head_batchnorm_statistics(trainer.net)
+    assert before, "the head has no BatchNorm"
+    set_train_mode(trainer.net, "prompt", config.train.frozen_modules_eval)
+    trainer.train_step(torch.utils.data.default_collate([trainer.dataset[0], trainer.dataset[1]]))
+    after = head_batchnorm_statistics(trainer.net)
+    moved = {k for k in before if not torch.equal(before[k], after[k])}
+    if frozen_modules_eval:
+        assert not moved, f"frozen head BatchNorm statistics moved: {sorted(moved)}"
+    else:
+        assert moved == set(before), f"head BatchNorm statistics that did not follow the batch: {set(before) - moved}"
+
+
 def test_one_prompt_step_changes_only_prompt_parameters(tmp_path):
-    config = load_config(tiny_config(tmp_path, mode="prompt"))
+    config = load_config(tiny_config(tmp_path, mode="prompt", train={"frozen_modules_eval": True}))
     trainer = Trainer(config)
     before = {k: v.clone() for k, v in trainer.net.state_dict().items()}
-    set_train_mode(trainer.net, "prompt")
+    set_train_mode(trainer.net, "prompt", config.train.frozen_modules_eval)
     batch = torch.utils.data.default_collate([trainer.dataset[0], trainer.dataset[1]])
     status = trainer.train_step(batch)
     assert torch.isfinite(torch.tensor(status["loss/total"]))
@@ -142,12 +170,13 @@ def test_trainer_combines_the_loss_terms_with_the_configured_weights(tmp_path):
 def test_rank_batches_partition_the_global_batch():
     shards = [list(RankBatchSampler(6, 3, r, 3)) for r in range(3)]
     for k in range(3):
-        assert sorted(sum((s[k] for s in shards), [])) == list(range(6 * k, 6 * k + 6))
+        assert sorted(item for s in shards for item in s[k]) == list(range(6 * k, 6 * k + 6))
     assert list(RankBatchSampler(4, 3, 1, 2, start=2)) == [[9, 11]]
     with pytest.raises(ValueError):
         RankBatchSampler(5, 1, 0, 2)
 
 
+@pytest.mark.slow
 def test_two_process_gloo_run_equals_one_process_with_the_same_global_batch(tmp_path):
     # MINE's mismatched pairs are formed within each rank's local batch (as officially), which
     # makes that one term depend on the split: it is switched off here; BatchNorms are synchronised.
@@ -173,13 +202,14 @@ def test_two_process_gloo_run_equals_one_process_with_the_same_global_batch(tmp_
     assert (difference_sq / update_sq) ** 0.5 < 5e-3
     # Same losses, iteration by iteration (rank-averaged in the 2-process log).
     rows_one, rows_two = read_log(tmp_path / "one" / "log.csv"), read_log(tmp_path / "two" / "log.csv")
-    for a, b in zip(rows_one, rows_two):
+    for a, b in zip(rows_one, rows_two, strict=True):
         for column in ("loss/total", "loss/giou", "loss/l1", "loss/focal", "loss/activeness", "grad_norm"):
             assert float(a[column]) == pytest.approx(float(b[column]), rel=1e-3), (a["global_step"], column)
 
 
 # --------------------------------------------------------------------------- resume
 
+@pytest.mark.slow
 def test_resume_after_sigkill_continues_with_identical_losses(tmp_path):
     config = tiny_config(tmp_path, train={"epochs": 4, "batch_size": 2, "num_threads": 1, "progress": False},
                          data={"datasets": [{"name": "synthetic", "options": {
@@ -207,7 +237,7 @@ def test_resume_after_sigkill_continues_with_identical_losses(tmp_path):
     run_cli(["--config", str(config), "--output", str(killed), "--resume", "auto"])
     straight, resumed = read_log(tmp_path / "straight" / "log.csv"), read_log(killed / "log.csv")
     assert [r["global_step"] for r in resumed] == [str(s) for s in range(1, 13)]
-    for a, b in zip(straight, resumed):
+    for a, b in zip(straight, resumed, strict=True):
         for column in LOSS_COLUMNS + ("lr",):
             assert a[column] == b[column], (a["global_step"], column, a[column], b[column])
     final_straight = read_checkpoint(tmp_path / "straight" / "checkpoints" / "last.pth.tar")["net"]
@@ -215,6 +245,7 @@ def test_resume_after_sigkill_continues_with_identical_losses(tmp_path):
     assert all(torch.equal(final_straight[k], final_resumed[k]) for k in final_straight)
 
 
+@pytest.mark.slow
 def test_time_box_checkpoints_mid_epoch_and_resumes(tmp_path):
     config = tiny_config(tmp_path, train={"epochs": 2, "batch_size": 2, "num_threads": 1, "progress": False,
                                           "max_minutes": 1e-4})
@@ -242,14 +273,15 @@ def test_config_files_load_and_reject_typos(tmp_path):
         load_config(REPO / "config" / "train_t.yaml", [], ["nosuch=/x"])
 
 
+@pytest.mark.slow
 def test_missing_dataset_root_is_a_clear_error(tmp_path):
     result = subprocess.run([sys.executable, "-m", "dptracker_core.train.cli", "--config",
                              str(REPO / "config" / "train_t.yaml"), "--root", f"lasot={tmp_path / 'absent'}",
                              "model.pretrained=null"],
-                            cwd=REPO, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(REPO)})
+                            cwd=REPO, check=False, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(REPO)})
     assert result.returncode == 2
     assert str(tmp_path / "absent") in result.stderr
     result = subprocess.run([sys.executable, "-m", "dptracker_core.train.cli", "--config",
                              str(REPO / "config" / "train_t.yaml"), f"model.pretrained={tmp_path / 'none.pth'}"],
-                            cwd=REPO, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(REPO)})
+                            cwd=REPO, check=False, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(REPO)})
     assert result.returncode == 2 and "none.pth" in result.stderr

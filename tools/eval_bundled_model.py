@@ -22,7 +22,6 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
@@ -75,7 +74,7 @@ def distractor_sequences(num_frames: int):
 
 
 def write_sets(work: Path, image_root: Path, num_frames: int) -> dict[str, Path]:
-    from dptracker_core.data.synthetic import write_uavdark_layout
+    from dptracker_core.synthetic import write_uavdark_layout
     roots = {"RealDay": work / "RealDay", "RealNight": work / "RealNight", "Distractor": work / "Distractor"}
     expected = {"RealDay": len(REAL_SEEDS), "RealNight": len(REAL_SEEDS), "Distractor": len(DISTRACTOR_SEEDS)}
     if all(len(list((roots[k] / "anno").glob("*.txt"))) == n for k, n in expected.items()):
@@ -87,45 +86,15 @@ def write_sets(work: Path, image_root: Path, num_frames: int) -> dict[str, Path]
     return roots
 
 
-@dataclass
-class Result:
-    box: tuple
-
-
-class OpenCVTracker:
-    """CSRT or KCF behind the tracker API (RGB in; a fresh OpenCV tracker per initialize)."""
-
-    def __init__(self, kind: str):
-        self.kind = kind
-        self.box = None
-
-    def initialize(self, image, box):
-        self.tracker = {"csrt": cv2.TrackerCSRT_create, "kcf": cv2.TrackerKCF_create}[self.kind]()
-        self.box = tuple(float(v) for v in box)
-        self.tracker.init(cv2.cvtColor(image, cv2.COLOR_RGB2BGR), tuple(int(round(v)) for v in box))
-
-    def track(self, image):
-        ok, box = self.tracker.update(cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
-        if ok:   # on failure the last box is kept
-            self.box = tuple(float(v) for v in box)
-        return Result(self.box)
-
-
-class StaticBox:
-    """The first box, forever."""
-
-    def initialize(self, image, box):
-        self.box = tuple(float(v) for v in box)
-
-    def track(self, image):
-        return Result(self.box)
-
-
 @dataclass(frozen=True)
 class BaselineFactory:
+    """A peer tracker by name, picklable for the runner's worker processes."""
+
     kind: str
 
     def __call__(self):
+        from dptracker_core.baselines import OpenCVTracker, StaticBox
+
         return StaticBox() if self.kind == "static" else OpenCVTracker(self.kind)
 
 

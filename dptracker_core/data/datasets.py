@@ -13,17 +13,17 @@ from __future__ import annotations
 import configparser
 import json
 from abc import ABC, abstractmethod
-from collections import defaultdict
+from collections import OrderedDict, defaultdict
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
-from functools import lru_cache
 from pathlib import Path
-from typing import Iterable, Sequence
 
 import numpy as np
 
-from ..eval.boxes import BoxFileError, read_boxes
+from ..box_files import BoxFileError, read_boxes
+from ..geometry import xyxy_to_xywh
 from ..images import read_rgb as read_image
-from .synthetic import NightSequence, NightSequenceConfig
+from ..synthetic import NightSequence, NightSequenceConfig
 
 
 class DatasetError(Exception):
@@ -82,6 +82,24 @@ def _names_from_file(path: Path, what: str) -> list[str]:
     return [line.strip() for line in _existing_file(path, what).read_text().splitlines() if line.strip()]
 
 
+class _Cache:
+    """A bounded least-recently-used cache owned by one dataset object: unlike ``lru_cache`` on a
+    method it is per instance (no instance is kept alive by its class) and pickles with it."""
+
+    def __init__(self, maxsize: int):
+        self.maxsize = maxsize
+        self._items: OrderedDict = OrderedDict()
+
+    def get(self, key, make):
+        if key in self._items:
+            self._items.move_to_end(key)
+            return self._items[key]
+        value = self._items[key] = make(key)
+        if len(self._items) > self.maxsize:
+            self._items.popitem(last=False)
+        return value
+
+
 class TrackingDataset(ABC):
     """Common interface of the training sets."""
 
@@ -112,7 +130,25 @@ class TrackingDataset(ABC):
 
 # --------------------------------------------------------------------------- videos
 
-class Got10k(TrackingDataset):
+class _AnnotatedVideos(TrackingDataset):
+    """Video readers with one annotation file set per sequence, parsed once per reader object."""
+
+    def __init__(self, names: list[str]):
+        self._names = names
+        self._infos = _Cache(maxsize=4096)
+
+    def sequence_names(self) -> list[str]:
+        return self._names
+
+    def sequence_info(self, seq_id: int) -> SequenceInfo:
+        return self._infos.get(seq_id, self._read_info)
+
+    @abstractmethod
+    def _read_info(self, seq_id: int) -> SequenceInfo:
+        """Parse sequence ``seq_id``'s annotation files."""
+
+
+class Got10k(_AnnotatedVideos):
     """GOT-10k train split: root/list.txt, root/GOT-10k_Train_000001/{00000001.jpg, groundtruth.txt,
     absence.label, cover.label, meta_info.ini}. Visible: present and cover > 0 (as OSTrack)."""
 
@@ -123,13 +159,9 @@ class Got10k(TrackingDataset):
         names = _names_from_file(Path(split_file) if split_file else self.root / "list.txt", "GOT-10k")
         for sequence in names:
             _existing_dir(self.root / sequence, "GOT-10k sequence")
-        self._names = names
+        super().__init__(names)
 
-    def sequence_names(self) -> list[str]:
-        return self._names
-
-    @lru_cache(maxsize=4096)
-    def sequence_info(self, seq_id: int) -> SequenceInfo:
+    def _read_info(self, seq_id: int) -> SequenceInfo:
         path = self.root / self._names[seq_id]
         boxes = _read_boxes(path / "groundtruth.txt", "GOT-10k")
         absent = _read_flags(path / "absence.label", "GOT-10k", len(boxes))
@@ -150,7 +182,7 @@ class Got10k(TrackingDataset):
         return read_rgb(self.root / self._names[seq_id] / f"{frame_id + 1:08d}.jpg")
 
 
-class LaSOT(TrackingDataset):
+class LaSOT(_AnnotatedVideos):
     """LaSOT: root/<class>/<class>-<n>/{img/00000001.jpg, groundtruth.txt, full_occlusion.txt,
     out_of_view.txt}. Visible: neither fully occluded nor out of view."""
 
@@ -167,16 +199,12 @@ class LaSOT(TrackingDataset):
             raise DatasetError(f"LaSOT: no <class>/<class>-<n> sequences under {self.root}")
         for sequence in names:
             _existing_dir(self._path(sequence), "LaSOT sequence")
-        self._names = names
+        super().__init__(names)
 
     def _path(self, sequence: str) -> Path:
         return self.root / sequence.rsplit("-", 1)[0] / sequence
 
-    def sequence_names(self) -> list[str]:
-        return self._names
-
-    @lru_cache(maxsize=4096)
-    def sequence_info(self, seq_id: int) -> SequenceInfo:
+    def _read_info(self, seq_id: int) -> SequenceInfo:
         path = self._path(self._names[seq_id])
         boxes = _read_boxes(path / "groundtruth.txt", "LaSOT")
         occluded = _read_flags(path / "full_occlusion.txt", "LaSOT", len(boxes))
@@ -187,7 +215,7 @@ class LaSOT(TrackingDataset):
         return read_rgb(self._path(self._names[seq_id]) / "img" / f"{frame_id + 1:08d}.jpg")
 
 
-class TrackingNet(TrackingDataset):
+class TrackingNet(_AnnotatedVideos):
     """TrackingNet: root/TRAIN_<k>/anno/<video>.txt and root/TRAIN_<k>/frames/<video>/<i>.jpg (i from 0)."""
 
     name = "trackingnet"
@@ -198,14 +226,10 @@ class TrackingNet(TrackingDataset):
                       if chunks is not None else sorted(self.root.glob("TRAIN_*")))
         if not chunk_dirs:
             raise DatasetError(f"TrackingNet: no TRAIN_<k> chunk under {self.root}")
-        self._names = [f"{chunk.name}/{anno.stem}" for chunk in chunk_dirs
-                       for anno in sorted(_existing_dir(chunk / "anno", "TrackingNet").glob("*.txt"))]
+        super().__init__([f"{chunk.name}/{anno.stem}" for chunk in chunk_dirs
+                          for anno in sorted(_existing_dir(chunk / "anno", "TrackingNet").glob("*.txt"))])
 
-    def sequence_names(self) -> list[str]:
-        return self._names
-
-    @lru_cache(maxsize=4096)
-    def sequence_info(self, seq_id: int) -> SequenceInfo:
+    def _read_info(self, seq_id: int) -> SequenceInfo:
         chunk, video = self._names[seq_id].split("/")
         boxes = _read_boxes(self.root / chunk / "anno" / f"{video}.txt", "TrackingNet")
         return SequenceInfo(boxes, _valid(boxes))
@@ -268,8 +292,7 @@ def _load_json(path: Path, what: str):
 def _xyxy_to_xywh(box2d: dict | None) -> list[float] | None:
     if not box2d:
         return None
-    x1, y1, x2, y2 = (float(box2d[k]) for k in ("x1", "y1", "x2", "y2"))
-    return [x1, y1, x2 - x1, y2 - y1]
+    return xyxy_to_xywh([float(box2d[k]) for k in ("x1", "y1", "x2", "y2")])[0].tolist()
 
 
 class ImageObjects(TrackingDataset):
@@ -320,7 +343,7 @@ class ExDark(ImageObjects):
     format ('% bbGt version=3' then 'label left top width height ...' per object)."""
 
     name = "exdark"
-    IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp"}
+    IMAGE_SUFFIXES = frozenset({".jpg", ".jpeg", ".png", ".bmp"})
 
     def __init__(self, root: str | Path, images_dir: str = "ExDark", annotations_dir: str = "ExDark_Annno",
                  min_box_size: float = 8.0):
@@ -383,14 +406,15 @@ class SyntheticNightDataset(TrackingDataset):
     name = "synthetic"
 
     def __init__(self, num_sequences: int = 1000, seed: int = 0, num_worlds: int = 4,
-                 sequence: NightSequenceConfig = NightSequenceConfig(), min_visible_fraction: float = 0.5):
+                 sequence: NightSequenceConfig | None = None, min_visible_fraction: float = 0.5):
         if num_sequences < 1 or num_worlds < 1:
             raise DatasetError(f"synthetic: num_sequences ({num_sequences}) and num_worlds ({num_worlds}) must be >= 1")
         self.num_sequences = num_sequences
         self.seed = seed
         self.num_worlds = num_worlds
-        self.template = sequence
+        self.template = sequence or NightSequenceConfig()
         self.min_visible_fraction = min_visible_fraction
+        self._sequences = _Cache(maxsize=16)
 
     def sequence_names(self) -> list[str]:
         return [replace(self.template, seed=self.seed + k, name=None).sequence_name for k in range(self.num_sequences)]
@@ -398,8 +422,10 @@ class SyntheticNightDataset(TrackingDataset):
     def __len__(self) -> int:
         return self.num_sequences
 
-    @lru_cache(maxsize=16)
     def sequence(self, seq_id: int) -> NightSequence:
+        return self._sequences.get(seq_id, self._make_sequence)
+
+    def _make_sequence(self, seq_id: int) -> NightSequence:
         if not 0 <= seq_id < self.num_sequences:
             raise IndexError(f"synthetic sequence {seq_id} outside 0..{self.num_sequences - 1}")
         return NightSequence(replace(self.template, seed=self.seed + seq_id,

@@ -73,7 +73,7 @@ def light_pools(shape: tuple[int, int], centres: np.ndarray, radii: np.ndarray, 
     height, width = shape
     y, x = np.mgrid[:height, :width].astype(np.float32)
     light = np.full(shape, ambient, np.float32)
-    for (cx, cy), radius, strength in zip(centres, radii, strengths):
+    for (cx, cy), radius, strength in zip(centres, radii, strengths, strict=True):
         light += strength * np.exp(-((x - cx) ** 2 + (y - cy) ** 2) / (2 * radius ** 2))
     return light
 

@@ -15,17 +15,16 @@ global batch see the same data, and a resumed run continues the same stream.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import cv2
 import numpy as np
 import torch
 
+from ..model.config import PATCH_SIZE, SEARCH_FACTOR, SEARCH_SIZE, TEMPLATE_FACTOR, TEMPLATE_SIZE
+from ..tracker.crop import normalize
 from .datasets import TrackingDataset
-
-IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
-IMAGENET_STD = np.array([0.229, 0.224, 0.225], np.float32)
 
 
 @dataclass(frozen=True)
@@ -47,9 +46,9 @@ class CropConfig:
 
 @dataclass(frozen=True)
 class ProcessingConfig:
-    template: CropConfig = CropConfig(factor=2.0, size=128, center_jitter=0.0, scale_jitter=0.0)
-    search: CropConfig = CropConfig(factor=4.0, size=256, center_jitter=3.0, scale_jitter=0.25)
-    stride: int = 16                     # backbone stride: heatmap is search.size / stride square
+    template: CropConfig = CropConfig(factor=TEMPLATE_FACTOR, size=TEMPLATE_SIZE, center_jitter=0.0, scale_jitter=0.0)
+    search: CropConfig = CropConfig(factor=SEARCH_FACTOR, size=SEARCH_SIZE, center_jitter=3.0, scale_jitter=0.25)
+    stride: int = PATCH_SIZE             # backbone stride: heatmap is search.size / stride square
     heatmap_min_overlap: float = 0.7     # CornerNet radius
     grayscale_probability: float = 0.05
     brightness_jitter: float = 0.2
@@ -93,13 +92,17 @@ def crop_around(image: np.ndarray, box: np.ndarray, factor: float, size: int) ->
 
     Returns the crop, its origin (x1, y1) in the image and the resize factor; a point p of the
     image lands at (p - origin) * factor in the crop (continuous pixel-corner coordinates).
+    The tracker's crop (``tracker.crop.sample_target``) of the same box has the same square, origin
+    and factor; one affine warp here does crop, padding and resize in one pass, so pixel values
+    agree up to interpolation rounding, and this crop also reads the image's last row and column,
+    which the official crop drops at the right/bottom border (test_data_pairs checks both).
     """
     crop_size = np.ceil(np.sqrt(box[2] * box[3]) * factor)
     if not np.isfinite(crop_size) or crop_size < 1:
         return None
     origin = np.round(box[:2] + box[2:] / 2 - crop_size / 2)
     scale = size / crop_size
-    # One affine warp does crop, zero padding and resize (same sampling grid as cv2.resize).
+    # Same sampling grid as cv2.resize of the padded square.
     offset = (0.5 - origin) * scale - 0.5
     warp = np.array([[scale, 0, offset[0]], [0, scale, offset[1]]])
     crop = cv2.warpAffine(image, warp, (size, size), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
@@ -144,8 +147,8 @@ def gaussian_heatmap(box: np.ndarray, size: int, min_overlap: float = 0.7) -> np
 
 
 def to_normalized_tensor(image: np.ndarray, brightness: float) -> torch.Tensor:
-    scaled = np.clip(image.astype(np.float32) * (brightness / 255.0), 0.0, 1.0)
-    return torch.from_numpy(((scaled - IMAGENET_MEAN) / IMAGENET_STD).transpose(2, 0, 1).copy())
+    """Brightness-jittered (saturating at 255), then the tracker's normalisation; 3xHxW."""
+    return normalize(np.clip(image.astype(np.float32) * brightness, 0.0, 255.0))[0]
 
 
 def process_pair(frames: Sequence[np.ndarray], boxes: np.ndarray, config: ProcessingConfig,
@@ -160,7 +163,8 @@ def process_pair(frames: Sequence[np.ndarray], boxes: np.ndarray, config: Proces
             boxes[k, 0] = frame.shape[1] - boxes[k, 0] - boxes[k, 2]
             frames[k] = cv2.flip(frame, 1)
     sample = {}
-    for role, crop_config, frame, box in zip(("template", "search"), (config.template, config.search), frames, boxes):
+    for role, crop_config, frame, box in zip(("template", "search"), (config.template, config.search), frames, boxes,
+                                             strict=True):
         cropped = crop_around(frame, jitter_box(box, crop_config, rng), crop_config.factor, crop_config.size)
         if cropped is None:
             return None

@@ -17,9 +17,9 @@ the frame and not covered by the occluder.
 from __future__ import annotations
 
 from collections import OrderedDict
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 import cv2
 import numpy as np
@@ -44,7 +44,7 @@ class ImageLibrary:
 
     @classmethod
     def from_patterns(cls, root: str | Path, backgrounds: Sequence[str], objects: Sequence[str],
-                      background_side: int = 1024, object_side: int = 256) -> "ImageLibrary":
+                      background_side: int = 1024, object_side: int = 256) -> ImageLibrary:
         """Images matched by glob `patterns` below `root` (e.g. the extracted Debian packages)."""
         root = Path(root).expanduser()
         if not root.is_dir():
@@ -119,7 +119,7 @@ def _smooth(rng: np.random.Generator, n: int, min_period: float, max_period: flo
     t = np.arange(n, dtype=np.float64)
     periods = np.exp(rng.uniform(np.log(min_period), np.log(max_period), 3))
     weights = rng.dirichlet(np.ones(3))
-    return sum(w * np.sin(2 * np.pi * t / p + rng.uniform(0, 2 * np.pi)) for w, p in zip(weights, periods))
+    return sum(w * np.sin(2 * np.pi * t / p + rng.uniform(0, 2 * np.pi)) for w, p in zip(weights, periods, strict=True))
 
 
 def _polygon_area(points: np.ndarray) -> float:

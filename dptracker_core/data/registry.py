@@ -1,8 +1,18 @@
 """Training sets by their config name (``data.datasets[i].name``)."""
 from __future__ import annotations
 
-from .datasets import Bdd100k, Coco, DatasetError, ExDark, Got10k, LaSOT, Shift, SyntheticNightDataset, \
-    TrackingDataset, TrackingNet
+from .datasets import (
+    Bdd100k,
+    Coco,
+    DatasetError,
+    ExDark,
+    Got10k,
+    LaSOT,
+    Shift,
+    SyntheticNightDataset,
+    TrackingDataset,
+    TrackingNet,
+)
 from .real_scenes import RealSceneDataset
 
 READERS: dict[str, type[TrackingDataset]] = {

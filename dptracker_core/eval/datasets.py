@@ -33,8 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..box_files import read_boxes
 from .attributes import read_benchmark_attributes
-from .boxes import read_boxes
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 GROUNDTRUTH_NAMES = ("groundtruth.txt", "groundtruth_rect.txt")

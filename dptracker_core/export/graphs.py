@@ -20,11 +20,11 @@ import os
 import pathlib
 
 import torch
-import torch.nn as nn
+from torch import nn
 
 from ..model import DPTracker, TokenStreams
 from ..model.gates import GateExecution
-from ..tracker.preprocessing import hann_window
+from ..model.head import hann_window
 
 STREAM_NAMES = ("template_tokens", "template_illu", "template_view")
 OUTPUT_NAMES = ("score_map", "box")
@@ -82,7 +82,7 @@ class ExportedModel:
             {"suffix": self.suffix, "streams": list(self.streams), **extra}, indent=1))
 
     @classmethod
-    def read(cls, directory: str | os.PathLike) -> "ExportedModel":
+    def read(cls, directory: str | os.PathLike) -> ExportedModel:
         directory = pathlib.Path(directory)
         manifest = directory / "dptracker_export.json"
         if not manifest.is_file():

@@ -7,7 +7,13 @@ The numbers are those of the official experiment files (commit e791fab):
 from __future__ import annotations
 
 import dataclasses
-from typing import Tuple
+
+# The crops of the official experiment files (DATA.TEMPLATE / DATA.SEARCH): a square of side
+# ceil(sqrt(w*h) * FACTOR) around the target, resized to SIZE. The tracker, the training pairs and
+# the benchmark read them from here.
+TEMPLATE_FACTOR, TEMPLATE_SIZE = 2.0, 128
+SEARCH_FACTOR, SEARCH_SIZE = 4.0, 256
+PATCH_SIZE = 16
 
 
 @dataclasses.dataclass(frozen=True)
@@ -19,19 +25,19 @@ class DPTrackerConfig:
     depth: int
     num_heads: int
     mlp_ratio: float = 4.0
-    patch_size: int = 16
-    template_size: int = 128
-    search_size: int = 256
+    patch_size: int = PATCH_SIZE
+    template_size: int = TEMPLATE_SIZE
+    search_size: int = SEARCH_SIZE
     # Pretraining grid of the ViT (224/16 = 14, plus the class token): only the
     # unused ``pos_embed`` keeps this shape, for checkpoint compatibility.
     pretrain_grid: int = 14
     head_channels: int = 256
     # Blocks that carry prompt-feature interaction: (i + 1) % 3 == 0.
-    pfi_blocks: Tuple[int, ...] = (2, 5, 8, 11)
+    pfi_blocks: tuple[int, ...] = (2, 5, 8, 11)
     view_reduced_dim: int = 64
     pyramid_levels: int = 3
     # B: candidate elimination (OSTrack); T: AVTrack block gating.
-    ce_blocks: Tuple[int, ...] = ()
+    ce_blocks: tuple[int, ...] = ()
     ce_keep_ratio: float = 1.0
     gated_from_block: int | None = None
     # Prompt switches of the paper's Table II ablation.

@@ -20,8 +20,8 @@ import dataclasses
 import math
 
 import torch
-import torch.nn as nn
 import torch.nn.functional as F
+from torch import nn
 
 from .candidate_elimination import eliminate_candidates, restore_search_grid, template_attention_scores
 from .config import DPTrackerConfig

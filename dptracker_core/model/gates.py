@@ -15,7 +15,7 @@ from __future__ import annotations
 import enum
 
 import torch
-import torch.nn as nn
+from torch import nn
 
 
 class GateExecution(enum.Enum):

@@ -8,11 +8,13 @@ full maps at about a third of the size and offset branches' cost.
 """
 from __future__ import annotations
 
+import itertools
+import math
 from typing import NamedTuple
 
 import torch
-import torch.nn as nn
 import torch.nn.functional as F
+from torch import nn
 
 RECEPTIVE_RADIUS = 4   # four 3x3 layers before each branch's 1x1 output layer
 
@@ -24,7 +26,7 @@ def _conv_bn_relu(in_channels: int, out_channels: int) -> nn.Sequential:
 
 def _branch(prefix: str, in_channels: int, channels: int, out_channels: int) -> dict[str, nn.Module]:
     widths = [in_channels, channels, channels // 2, channels // 4, channels // 8]
-    layers = {f"conv{i + 1}_{prefix}": _conv_bn_relu(a, b) for i, (a, b) in enumerate(zip(widths, widths[1:]))}
+    layers = {f"conv{i + 1}_{prefix}": _conv_bn_relu(a, b) for i, (a, b) in enumerate(itertools.pairwise(widths))}
     layers[f"conv5_{prefix}"] = nn.Conv2d(widths[-1], out_channels, kernel_size=1)
     return layers
 
@@ -40,6 +42,13 @@ def box_at_peak(score_map: torch.Tensor, size_map: torch.Tensor, offset_map: tor
     offset = offset_map.flatten(2).gather(2, gather_index).squeeze(-1)
     return torch.cat([(index_x.to(offset.dtype) + offset[:, :1]) / feat_size,
                       (index_y.to(offset.dtype) + offset[:, 1:]) / feat_size, size], dim=1)
+
+
+def hann_window(size: int) -> torch.Tensor:
+    """The official tracker's centred 2-D cosine window on the score map, (1, 1, size, size):
+    w[k] = 0.5*(1 - cos(2*pi*k/(size+1))), k = 1..size."""
+    taps = 0.5 * (1 - torch.cos((2 * math.pi / (size + 1)) * torch.arange(1, size + 1).float()))
+    return taps.reshape(1, 1, -1, 1) * taps.reshape(1, 1, 1, -1)
 
 
 class HeadPeak(NamedTuple):
@@ -71,7 +80,7 @@ class CenterHead(nn.Module):
         return x
 
     def _grid(self, search_tokens: torch.Tensor) -> torch.Tensor:
-        batch, length, channels = search_tokens.shape
+        batch, _, channels = search_tokens.shape
         return search_tokens.transpose(1, 2).reshape(batch, channels, self.feat_size, self.feat_size)
 
     def _run_at(self, prefix: str, window: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor) -> torch.Tensor:

@@ -1,7 +1,23 @@
 """The DPTracker per-frame tracker and its inference backends."""
 from .backends import InferenceBackend, TorchBackend
-from .tracker import (Tracker, TrackerConfig, TrackerInputError, TrackerNotInitializedError, TrackResult,
-                      TrackState)
+from .tracker import (
+    Tracker,
+    TrackerConfig,
+    TrackerInputError,
+    TrackerNotInitializedError,
+    TrackResult,
+    TrackState,
+    set_torch_threads,
+)
 
-__all__ = ["InferenceBackend", "TorchBackend", "Tracker", "TrackerConfig", "TrackerInputError",
-           "TrackerNotInitializedError", "TrackResult", "TrackState"]
+__all__ = [
+    "InferenceBackend",
+    "TorchBackend",
+    "TrackResult",
+    "TrackState",
+    "Tracker",
+    "TrackerConfig",
+    "TrackerInputError",
+    "TrackerNotInitializedError",
+    "set_torch_threads",
+]

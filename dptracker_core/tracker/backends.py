@@ -16,7 +16,7 @@ import torch
 
 from ..model import DPTracker
 from ..model.head import HeadPeak
-from .preprocessing import hann_window
+from .postprocess import hann_window
 
 PRECISIONS = {"fp32": None, "fp16": torch.float16, "bf16": torch.bfloat16}
 
@@ -114,7 +114,7 @@ class OnnxRuntimeBackend(GraphBackend):
         return self.template.run(None, {"template": template})
 
     def _run_search(self, inputs):
-        return self.search.run(None, dict(zip(self._search_inputs, inputs)))
+        return self.search.run(None, dict(zip(self._search_inputs, inputs, strict=True)))
 
 
 OPENVINO_PRECISIONS = {"fp32": "f32", "bf16": "bf16", "fp16": "f16"}

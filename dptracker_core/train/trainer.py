@@ -11,10 +11,11 @@ What trains (official ``lib/train/base_functions.py: get_optimizer_scheduler``):
 
 Frozen BatchNorm statistics: the official trainer calls ``net.train(True)`` on the whole network,
 so the frozen head's BatchNorms (``requires_grad=False`` does not stop it) keep updating their
-running mean/variance from the training batches in prompt mode. We do not: in prompt mode every
-module without a trainable parameter is put back in eval mode after ``train()``, so the head's
-BatchNorm uses (and keeps) the pretrained running statistics; the view prompter's BatchNorms
-train and update their statistics.
+running mean/variance from the training batches in prompt mode. So does this trainer, by default.
+``train.frozen_modules_eval: true`` is the alternative: in prompt mode every module without a
+trainable parameter is put back in eval mode after ``train()``, so the head's BatchNorm uses (and
+keeps) the pretrained running statistics. The view prompter's BatchNorms train and update their
+statistics either way.
 
 Data order: item ``i`` of epoch ``e`` is fixed by ``(seed, e, i)`` (``TrackingPairDataset``);
 iteration ``k`` of an epoch uses the global batch ``k*B .. k*B+B-1`` and rank ``r`` takes items
@@ -50,8 +51,8 @@ import torch.distributed as dist
 from torch import nn
 
 from ..data.datasets import SequenceInfo, TrackingDataset
-from ..data.registry import build_dataset
 from ..data.pairs import SamplingConfig, TrackingPairDataset, worker_seed
+from ..data.registry import build_dataset
 from ..model import build_model, load_checkpoint, save_checkpoint
 from ..model.checkpoint import read_checkpoint
 from .config import Config
@@ -174,7 +175,7 @@ class PrerenderedDataset(TrackingDataset):
 
 
 def build_pair_dataset(config: Config, log=None) -> TrackingPairDataset:
-    from ..data.synthetic import NightSequenceConfig
+    from ..synthetic import NightSequenceConfig
     datasets, weights = [], []
     for entry in config.data.datasets:
         options = dict(entry.options)
@@ -245,10 +246,11 @@ def configure_trainable(net: nn.Module, mode: str) -> list[str]:
     return sorted(names)
 
 
-def set_train_mode(net: nn.Module, mode: str) -> None:
-    """net.train(), then (prompt mode) frozen modules back to eval: see the module docstring."""
+def set_train_mode(net: nn.Module, mode: str, frozen_modules_eval: bool = False) -> None:
+    """net.train() as the official trainer; with ``frozen_modules_eval`` (prompt mode) the modules
+    without a trainable parameter go back to eval mode: see the module docstring."""
     net.train()
-    if mode == "prompt":
+    if mode == "prompt" and frozen_modules_eval:
         for module in net.modules():
             params = list(module.parameters())
             if params and not any(p.requires_grad for p in params):
@@ -374,9 +376,9 @@ class Trainer:
                             template_grid=net.config.template_grid, search_grid=net.config.search_grid)
         self.use_amp = config.train.amp and self.device.type == "cuda"
         if self.use_amp:
-            autocast = lambda: torch.autocast("cuda", dtype=torch.float16)   # noqa: E731
+            autocast = lambda: torch.autocast("cuda", dtype=torch.float16)
         elif config.train.cpu_bf16 and self.device.type == "cpu":
-            autocast = lambda: torch.autocast("cpu", dtype=torch.bfloat16)   # noqa: E731
+            autocast = lambda: torch.autocast("cpu", dtype=torch.bfloat16)
         else:
             autocast = nullcontext
         self.step_module = TrainingStep(net, loss, autocast)
@@ -479,7 +481,7 @@ class Trainer:
         keys = sorted(status)
         values = torch.tensor([status[k] for k in keys], dtype=torch.float64)
         dist.all_reduce(values)
-        return {k: float(v) / self.env.world for k, v in zip(keys, values)}
+        return {k: float(v) / self.env.world for k, v in zip(keys, values, strict=True)}
 
     def _to_device(self, batch: dict) -> dict:
         return {k: v.to(self.device, non_blocking=True) for k, v in batch.items()}
@@ -519,16 +521,16 @@ class Trainer:
                  f"{sum(p.numel() for p in self.net.parameters() if p.requires_grad):,} trainable parameters")
         stopped = False
         summary = {}
+        nw = config.data.num_workers
         while self.epoch < train.epochs and not stopped:
             self.dataset.set_epoch(self.epoch)
             sampler = RankBatchSampler(train.batch_size, self.iterations_per_epoch, self.env.rank,
                                        self.env.world, start=self.iteration)
-            nw = config.data.num_workers
             loader = torch.utils.data.DataLoader(
                 self.dataset, batch_sampler=sampler, num_workers=nw,
                 worker_init_fn=(lambda w: seed_everything(worker_seed(config.seed, self.env.rank, w, nw)))
                 if nw else None)
-            set_train_mode(self.net, config.mode)
+            set_train_mode(self.net, config.mode, config.train.frozen_modules_eval)
             bar = None
             if self.env.main and train.progress:
                 from tqdm import tqdm
