@@ -2,6 +2,7 @@
 # Use: dptracker-node --ros-args --params-file config/dptracker.yaml -r image:=/camera/image_raw
 dptracker:
   ros__parameters:
+    autostart: true                 # configure + activate at start; false: wait for ~/change_state
     checkpoint: ""                  # empty: bundled dptracker_core/assets/dptracker_<variant>_synthetic.pth
     variant: "t"                    # t (ViT-Tiny) or b (ViT-Base)
     backend: "torch"                # torch, onnxruntime or openvino
@@ -16,5 +17,7 @@ dptracker:
     image_qos: "sensor_data"        # sensor_data (best effort) or reliable
     subscribe_compressed: false     # also subscribe image/compressed
     frame_buffer_size: 30           # frames kept for ~/initialize by stamp
+    frame_buffer_megabytes: 256     # ... and at most this many MiB of them
+    max_image_pixels: 16777216      # larger images are refused before decoding (4096 x 4096)
     bag_path: ""                    # record to this rosbag2 folder (MCAP); empty: off
     record_images: false            # also record the input images

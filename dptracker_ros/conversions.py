@@ -6,14 +6,20 @@ reach the tracker as views of the message buffer, without a copy.
 """
 from __future__ import annotations
 
+import io
 from typing import NamedTuple
 
 import cv2
 import numpy as np
+import PIL.Image
 from sensor_msgs.msg import CompressedImage, Image
 
+from .core import InputError
 
-class ImageConversionError(ValueError):
+DEFAULT_MAX_PIXELS = 4096 * 4096
+
+
+class ImageConversionError(InputError):
     """An image message that cannot be turned into a frame, with the reason."""
 
 
@@ -48,7 +54,13 @@ def stamp_to_ns(stamp) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
-def image_to_frame(msg: Image) -> Frame:
+def _check_pixels(width: int, height: int, max_pixels: int, what: str) -> None:
+    if width * height > max_pixels:
+        raise ImageConversionError(f"{what} {width}x{height} has more than {max_pixels} pixels "
+                                   "(parameter max_image_pixels)")
+
+
+def image_to_frame(msg: Image, max_pixels: int = DEFAULT_MAX_PIXELS) -> Frame:
     """A sensor_msgs/Image as a frame; raises ImageConversionError naming what is wrong."""
     name = ENCODING_ALIASES.get(msg.encoding.lower(), msg.encoding.lower())
     encoding = ENCODINGS.get(name)
@@ -57,6 +69,7 @@ def image_to_frame(msg: Image) -> Frame:
     height, width, step = int(msg.height), int(msg.width), int(msg.step)
     if height == 0 or width == 0:
         raise ImageConversionError(f"empty image ({width}x{height})")
+    _check_pixels(width, height, max_pixels, "image")
     if encoding.channels == 2 and width % 2:
         raise ImageConversionError(f"{msg.encoding} needs an even width, got {width}")
     row_bytes = width * encoding.channels * encoding.dtype.itemsize
@@ -79,13 +92,31 @@ def image_to_frame(msg: Image) -> Frame:
     return Frame(cv2.cvtColor(np.ascontiguousarray(pixels), encoding.cvt_code), encoding.color)
 
 
-def compressed_to_frame(msg: CompressedImage) -> Frame:
-    """A sensor_msgs/CompressedImage (jpeg, png, ...) decoded by OpenCV, as a bgr frame."""
-    data = np.frombuffer(msg.data, np.uint8)
-    image = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
+def compressed_to_frame(msg: CompressedImage, max_pixels: int = DEFAULT_MAX_PIXELS) -> Frame:
+    """A sensor_msgs/CompressedImage (jpeg, png, ...) decoded by OpenCV, as a bgr frame.
+
+    The size is read from the header first (Pillow, without decoding), so a small
+    file that would decode to gigabytes (a decompression bomb) is refused unread.
+    """
+    data = bytes(msg.data)
+    undecodable = ImageConversionError(f"could not decode {len(data)} bytes of compressed image "
+                                       f"(format {msg.format!r}): corrupt or unsupported data")
+    try:
+        with PIL.Image.open(io.BytesIO(data)) as header:
+            width, height = header.size
+    except PIL.Image.DecompressionBombError:   # Pillow's own limit, far above max_pixels
+        raise ImageConversionError(f"compressed image (format {msg.format!r}) decodes to more than "
+                                   f"{max_pixels} pixels (parameter max_image_pixels)") from None
+    except (OSError, ValueError, SyntaxError):
+        raise undecodable from None
+    _check_pixels(width, height, max_pixels, "compressed image")
+    try:
+        image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    except cv2.error as error:
+        raise ImageConversionError(f"OpenCV could not decode the {width}x{height} compressed image: "
+                                   f"{str(error).strip().splitlines()[-1]}") from None
     if image is None:
-        raise ImageConversionError(f"could not decode {data.size} bytes of compressed image "
-                                   f"(format {msg.format!r}): corrupt or unsupported data")
+        raise undecodable
     return Frame(image, "bgr")
 
 

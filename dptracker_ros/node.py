@@ -1,47 +1,52 @@
-"""The DPTracker ROS 2 node (name ``dptracker``): images in, one Track per processed frame out.
+"""The DPTracker ROS 2 node (managed, name ``dptracker``): images in, one Track per processed frame out.
 
-Threads: the executor (one thread) runs the callbacks, which only store
-messages and wake the worker; the worker thread converts the newest frame,
-runs the network and publishes. Frames that arrive while the worker is busy
-replace the waiting one and are counted as dropped, so latency stays bounded
-when the camera is faster than the model. ``~/initialize`` is served by a
-coroutine that hands the request to the worker and awaits its answer, so the
-executor keeps spinning while the template is encoded.
+Lifecycle (REP-2002 managed node, as yolo_ros and Nav2): configure reads the
+parameters, loads the model (exporting it for graph backends) and opens the
+bag; activate subscribes the camera and ground truth and enables the
+publishers; deactivate ends the track and the stream but keeps the model;
+cleanup frees it; shutdown also closes the bag. With ``autostart`` (the
+default) the node walks configure and activate itself at start.
+
+This module is the ROS glue: parameters, QoS, subscriptions, services,
+diagnostics and recording. The tracking itself (frame slot, worker thread,
+ordered requests, ground-truth matching) is ``dptracker_ros.core``, which has
+no ROS. Callbacks only hand messages to it; the worker publishes through the
+``Outputs`` methods below.
 """
 from __future__ import annotations
 
-import collections
-import dataclasses
+import signal
 import sys
-import threading
 import time
 from pathlib import Path
+from typing import Callable
 
 import cv2
 import rclpy
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from lifecycle_msgs.msg import State
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from sensor_msgs.msg import CompressedImage, Image
 from std_srvs.srv import Trigger
 
 from dptracker_core.assets import bundled_checkpoint
-from dptracker_core.model import CheckpointError
-from dptracker_core.tracker import Tracker, TrackerConfig, TrackerInputError, TrackState
+from dptracker_core.tracker import Tracker, TrackerConfig, TrackState
 from dptracker_interfaces.msg import Track, TrackError
 from dptracker_interfaces.srv import InitTrack
 
-from .conversions import ImageConversionError, compressed_to_frame, frame_to_image, image_to_frame, stamp_to_ns
+from . import core
+from .conversions import compressed_to_frame, frame_to_image, image_to_frame, stamp_to_ns
 from .parameters import IMAGE_QOS, PARAMETERS
 from .recorder import BagRecorder, RecordingError
-from .statistics import GroundTruthMatcher, Prediction, TrackStatistics, box_error
 
 NODE_NAME = "dptracker"
-INPUT_ERROR_HOLD_S = 5.0        # diagnostics stay ERROR this long after a bad frame
-LOG_REPEAT_S = 30.0             # the same error message is logged at most this often
 STATE_NAMES = {state.value: state.name for state in TrackState}
 
 TRACK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
@@ -51,25 +56,21 @@ GROUND_TRUTH_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
 DEBUG_IMAGE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 RELIABLE_IMAGE_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+# Requests beyond the depth would be dropped unanswered; a ground station may send bursts.
+SERVICE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+LEVEL_NAMES = {core.OK: "info", core.WARN: "warn", core.ERROR: "error"}
 
 
 class StartupError(RuntimeError):
     """A configuration the node cannot start with, with the reason."""
 
 
-@dataclasses.dataclass(frozen=True)
-class ReceivedFrame:
-    stamp_ns: int
-    msg: Image | CompressedImage
-    received_at: float   # time.monotonic() in the callback
-
-
-@dataclasses.dataclass
-class InitRequest:
-    frame: ReceivedFrame
-    box: tuple[float, float, float, float]
-    note: str                 # said in the response, e.g. that the latest frame was used
-    future: Future
+def one_line(error: Exception) -> str:
+    """The reason of ``error`` in one line (library errors may carry a traceback-like text)."""
+    lines = [line.strip() for line in str(error).strip().splitlines() if line.strip()]
+    text = lines[0] if lines else type(error).__name__
+    known = (StartupError, ParameterException, ValueError, RuntimeError, OSError)
+    return text if isinstance(error, known) else f"{type(error).__name__}: {text}"
 
 
 def resolve_checkpoint(checkpoint: str, variant: str) -> Path:
@@ -81,6 +82,14 @@ def resolve_checkpoint(checkpoint: str, variant: str) -> Path:
         raise StartupError(f"{bundled}: bundled default model not installed; set the checkpoint parameter "
                            f"(--ros-args -p checkpoint:=/path/to/weights.pth)")
     return bundled
+
+
+def threshold_error(params: dict) -> str | None:
+    """Why the score thresholds are inconsistent, or None."""
+    if params["score_threshold"] > params["found_score_threshold"]:
+        return (f"score_threshold {params['score_threshold']} must not exceed found_score_threshold "
+                f"{params['found_score_threshold']} (a track would flip between LOST and TRACKING)")
+    return None
 
 
 def draw_track(image, color: str, track: Track):
@@ -96,79 +105,145 @@ def draw_track(image, color: str, track: Track):
     return canvas
 
 
-class TrackerNode(Node):
+class TrackerNode(LifecycleNode):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         self.declare_parameters("", [(spec.name, spec.default, spec.descriptor()) for spec in PARAMETERS])
         self._params = {spec.name: self.get_parameter(spec.name).value for spec in PARAMETERS}
-        for spec in PARAMETERS:
-            if spec.choices and self._params[spec.name] not in spec.choices:
-                raise StartupError(f"parameter {spec.name}={self._params[spec.name]!r} must be one of "
-                                   f"{', '.join(spec.choices)}")
+        self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
 
-        checkpoint = resolve_checkpoint(self._params["checkpoint"], self._params["variant"])
-        self.tracker = Tracker.from_checkpoint(
-            checkpoint, variant=self._params["variant"], backend=self._params["backend"],
-            device=self._params["device"], precision=self._params["precision"],
-            num_threads=self._params["num_threads"], config=self._tracker_config())
-        self.get_logger().info(f"loaded {checkpoint} ({self._params['variant']}, {self._params['backend']}, "
-                               f"{self._params['device']}, {self._params['precision']})")
+        self.image_topic = self.resolve_topic_name("image")
+        # As image_transport names it: relative to the (remapped) image topic.
+        self.compressed_topic = self.image_topic.rstrip("/") + "/compressed"
+        self.tracking: core.TrackingCore | None = None
+        self.recorder: BagRecorder | None = None
+        self.recording_error: str | None = None
+        self.configure_error: str | None = None
+        self.log_configure_error = True     # main() prints it instead when autostart fails
+        self._active = False
+        self._subscriptions_live: list = []
+        self._publishers_live: list = []
 
-        self.stats = TrackStatistics()
-        self.matcher = GroundTruthMatcher()
-        self._cond = threading.Condition()
-        self._recent: collections.deque[ReceivedFrame] = collections.deque(maxlen=self._params["frame_buffer_size"])
-        self._waiting_frame: ReceivedFrame | None = None
-        self._init_request: InitRequest | None = None
-        self._stopping = False
-        self._track_id = 0          # of the running track; 0: none (IDLE)
-        self._last_track_id = 0
-        self._last_processed_stamp = -1
-        self._last_state = TrackState.IDLE
-        self._last_input_error: tuple[float, str] | None = None
-        self._logged_at: dict[str, float] = {}
-
-        image_qos = qos_profile_sensor_data if self._params["image_qos"] == IMAGE_QOS[0] else RELIABLE_IMAGE_QOS
-        self.image_subscription = self.create_subscription(Image, "image", self._on_image, image_qos)
-        self.compressed_subscription = (
-            self.create_subscription(CompressedImage, "image/compressed", self._on_image, image_qos)
-            if self._params["subscribe_compressed"] else None)
-        self.ground_truth_subscription = self.create_subscription(
-            Track, "~/ground_truth", self._on_ground_truth, GROUND_TRUTH_QOS)
-        self.track_publisher = self.create_publisher(Track, "~/track", TRACK_QOS)
-        self.error_publisher = self.create_publisher(TrackError, "~/error", TRACK_QOS)
-        self.debug_image_publisher = self.create_publisher(Image, "~/debug_image", DEBUG_IMAGE_QOS)
+        # Lives in every lifecycle state, so that a failed configure is visible.
         self.diagnostics_publisher = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
-        # A coroutine callback holds its callback group until it returns: initialize gets its own
-        # group so images keep flowing while it awaits the worker, and the guard condition that
-        # the worker triggers to wake the executor for the answer gets another.
-        self.create_service(InitTrack, "~/initialize", self._on_initialize,
-                            callback_group=MutuallyExclusiveCallbackGroup())
-        self._init_answered = self.create_guard_condition(lambda: None,
-                                                          callback_group=MutuallyExclusiveCallbackGroup())
-        self.create_service(Trigger, "~/stop", self._on_stop)
         self.create_timer(1.0, self._publish_diagnostics)
+        # Coroutine callbacks that await the worker: reentrant, so a burst is taken in arrival order
+        # while earlier requests wait; the guard condition wakes the executor for the answers.
+        services = ReentrantCallbackGroup()
+        self.create_service(InitTrack, "~/initialize", self._on_initialize, qos_profile=SERVICE_QOS,
+                            callback_group=services)
+        self.create_service(Trigger, "~/stop", self._on_stop, qos_profile=SERVICE_QOS, callback_group=services)
+        self._answered = self.create_guard_condition(lambda: None, callback_group=MutuallyExclusiveCallbackGroup())
 
-        self.recorder, self.recording_error = self._start_recorder()
-        self._worker = threading.Thread(target=self._work, name="dptracker-worker", daemon=True)
-        self._worker.start()
-        self.get_logger().info(f"tracking {self.image_subscription.topic_name}"
-                               + (f" and {self.compressed_subscription.topic_name}"
-                                  if self.compressed_subscription else "")
-                               + f"; publishing {self.track_publisher.topic_name}")
+    # parameters -------------------------------------------------------------------
 
-    # configuration --------------------------------------------------------------
+    def _settings(self) -> core.Settings:
+        return core.Settings(
+            tracker_config=TrackerConfig(lost_score=self._params["score_threshold"],
+                                         found_score=self._params["found_score_threshold"],
+                                         lost_frames=self._params["lost_frames"]),
+            cle_threshold=self._params["cle_threshold"], publish_debug_image=self._params["publish_debug_image"])
 
-    def _tracker_config(self) -> TrackerConfig:
-        return TrackerConfig(lost_score=self._params["score_threshold"],
-                             found_score=self._params["found_score_threshold"],
-                             lost_frames=self._params["lost_frames"])
+    def _check_parameters(self, parameters) -> SetParametersResult:
+        reason = threshold_error({**self._params, **{p.name: p.value for p in parameters}})
+        return SetParametersResult(successful=reason is None, reason=reason or "")
 
     def _on_parameters_set(self, parameters) -> None:
         for parameter in parameters:
             self._params[parameter.name] = parameter.value
-        self.tracker.config = self._tracker_config()
+        if self.tracking is not None:
+            self.tracking.update_settings(self._settings())
+
+    # lifecycle transitions ------------------------------------------------------
+
+    def on_configure(self, state) -> TransitionCallbackReturn:
+        self.configure_error = None
+        try:
+            self._configure()
+        except Exception as error:   # any reason: the transition fails with it, the process stays up
+            self._release()
+            self.configure_error = f"configure failed: {one_line(error)}"
+            if self.log_configure_error:
+                self.get_logger().error(self.configure_error)
+            return TransitionCallbackReturn.FAILURE
+        return super().on_configure(state)
+
+    def _configure(self) -> None:
+        params = self._params
+        for spec in PARAMETERS:
+            if spec.choices and params[spec.name] not in spec.choices:
+                raise StartupError(f"parameter {spec.name}={params[spec.name]!r} must be one of "
+                                   f"{', '.join(spec.choices)}")
+        if (reason := threshold_error(params)) is not None:
+            raise StartupError(reason)
+        checkpoint = resolve_checkpoint(params["checkpoint"], params["variant"])
+        tracker = Tracker.from_checkpoint(
+            checkpoint, variant=params["variant"], backend=params["backend"], device=params["device"],
+            precision=params["precision"], num_threads=params["num_threads"])
+        self.get_logger().info(f"loaded {checkpoint} ({params['variant']}, {params['backend']}, "
+                               f"{params['device']}, {params['precision']})")
+        self.track_publisher = self.create_lifecycle_publisher(Track, "~/track", TRACK_QOS)
+        self.error_publisher = self.create_lifecycle_publisher(TrackError, "~/error", TRACK_QOS)
+        self.debug_image_publisher = self.create_lifecycle_publisher(Image, "~/debug_image", DEBUG_IMAGE_QOS)
+        self._publishers_live = [self.track_publisher, self.error_publisher, self.debug_image_publisher]
+        self.recorder, self.recording_error = self._start_recorder()
+        max_pixels = params["max_image_pixels"]
+        self.tracking = core.TrackingCore(
+            tracker, self, lambda msg: (image_to_frame(msg, max_pixels) if isinstance(msg, Image)
+                                        else compressed_to_frame(msg, max_pixels)),
+            self._settings(), frame_buffer_size=params["frame_buffer_size"],
+            frame_buffer_bytes=params["frame_buffer_megabytes"] << 20)
+        self.tracking.start()
+
+    def on_activate(self, state) -> TransitionCallbackReturn:
+        image_qos = qos_profile_sensor_data if self._params["image_qos"] == IMAGE_QOS[0] else RELIABLE_IMAGE_QOS
+        self._subscriptions_live = [self.create_subscription(Image, self.image_topic, self._on_image, image_qos)]
+        if self._params["subscribe_compressed"]:
+            self._subscriptions_live.append(
+                self.create_subscription(CompressedImage, self.compressed_topic, self._on_image, image_qos))
+        self._subscriptions_live.append(
+            self.create_subscription(Track, "~/ground_truth", self._on_ground_truth, GROUND_TRUTH_QOS))
+        self._active = True
+        self.get_logger().info(f"tracking {self.image_topic}"
+                               + (f" and {self.compressed_topic}" if self._params["subscribe_compressed"] else "")
+                               + f"; publishing {self.track_publisher.topic_name}")
+        return super().on_activate(state)
+
+    def on_deactivate(self, state) -> TransitionCallbackReturn:
+        self._end_stream("the node was deactivated")
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state) -> TransitionCallbackReturn:
+        self._release()
+        return super().on_cleanup(state)
+
+    def on_shutdown(self, state) -> TransitionCallbackReturn:
+        self._end_stream("the node is shutting down")
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _end_stream(self, reason: str) -> None:
+        for subscription in self._subscriptions_live:
+            self.destroy_subscription(subscription)
+        self._subscriptions_live = []
+        self._active = False
+        if self.tracking is not None:
+            self.tracking.reset(reason)
+
+    def _release(self) -> None:
+        """Stop the worker, close the bag, free the model and publishers (cleanup, or a failed configure)."""
+        if self.tracking is not None:
+            self.tracking.close()
+            self.tracking = None
+        if self.recorder is not None:
+            self.recorder.close()
+            if self.recorder.error:
+                self.get_logger().error(self.recorder.error)
+            self.recorder = None
+        for publisher in self._publishers_live:
+            self.destroy_lifecycle_publisher(publisher)
+        self._publishers_live = []
 
     def _start_recorder(self) -> tuple[BagRecorder | None, str | None]:
         if not self._params["bag_path"]:
@@ -176,256 +251,158 @@ class TrackerNode(Node):
         topics = {self.track_publisher.topic_name: "dptracker_interfaces/msg/Track",
                   self.error_publisher.topic_name: "dptracker_interfaces/msg/TrackError"}
         if self._params["record_images"]:
-            topics[self.image_subscription.topic_name] = "sensor_msgs/msg/Image"
-            if self.compressed_subscription:
-                topics[self.compressed_subscription.topic_name] = "sensor_msgs/msg/CompressedImage"
+            topics[self.image_topic] = "sensor_msgs/msg/Image"
+            if self._params["subscribe_compressed"]:
+                topics[self.compressed_topic] = "sensor_msgs/msg/CompressedImage"
         try:
             recorder = BagRecorder(self._params["bag_path"], topics)
         except RecordingError as error:
-            self._log_error(f"not recording: {error}")
+            self.get_logger().error(f"not recording: {error}")
             return None, str(error)
         self.get_logger().info(f"recording {', '.join(topics)} to {recorder.path}")
         return recorder, None
 
-    # executor callbacks: store and wake, nothing more ---------------------------
+    # executor callbacks: hand over, nothing more -------------------------------------
 
     def _on_image(self, msg: Image | CompressedImage) -> None:
-        frame = ReceivedFrame(stamp_to_ns(msg.header.stamp), msg, time.monotonic())
-        with self._cond:
-            self._recent.append(frame)
-            replaced_unprocessed = self._waiting_frame is not None
-            self._waiting_frame = frame
-            self._cond.notify()
-        self.stats.frame_received(replaced_unprocessed)
+        self.tracking.frame_received(
+            core.ReceivedFrame(stamp_to_ns(msg.header.stamp), msg, len(msg.data), time.monotonic()))
         if self.recorder is not None and self._params["record_images"]:
-            topic = (self.image_subscription if isinstance(msg, Image) else self.compressed_subscription).topic_name
+            topic = self.image_topic if isinstance(msg, Image) else self.compressed_topic
             self.recorder.record(topic, msg, self.get_clock().now().nanoseconds)
 
     def _on_ground_truth(self, msg: Track) -> None:
-        if msg.width <= 0 or msg.height <= 0:   # target absent in this frame: nothing to compare
-            return
-        match = self.matcher.add_ground_truth(stamp_to_ns(msg.header.stamp), (msg.x, msg.y, msg.width, msg.height))
-        if match is not None:
-            self._publish_error(*match)
+        self.tracking.ground_truth_received(stamp_to_ns(msg.header.stamp), (msg.x, msg.y, msg.width, msg.height))
+
+    def _inactive_reason(self) -> str | None:
+        if self._active:
+            return None
+        return f"{NODE_NAME} is not active ({self.lifecycle_state()[1]}): activate it through ~/change_state"
+
+    def _answering(self) -> tuple[Future, Callable]:
+        """A future for a worker's answer, and the function the worker answers through."""
+        future = Future()
+
+        def answer(result) -> None:
+            future.set_result(result)
+            self._answered.trigger()
+        return future, answer
 
     async def _on_initialize(self, request: InitTrack.Request, response: InitTrack.Response):
-        stamp_ns = stamp_to_ns(request.header.stamp)
-        with self._cond:
-            if not self._recent:
-                response.success = False
-                response.message = (f"no image received yet on {self.image_subscription.topic_name}: "
-                                    "initialize needs a frame to take the target from")
-                return response
-            frame = next((f for f in reversed(self._recent) if f.stamp_ns == stamp_ns), None)
-            note = ""
-            if frame is None:
-                frame = self._recent[-1]
-                if stamp_ns:
-                    note = (f"; no frame with stamp {stamp_ns} ns in the last {len(self._recent)} frames, "
-                            f"used the latest ({frame.stamp_ns} ns)")
-            if self._init_request is not None:
-                self._init_request.future.set_result((False, "superseded by a newer initialize request", 0))
-            future = Future()
-            self._init_request = InitRequest(frame, (request.x, request.y, request.width, request.height), note,
-                                             future)
-            self._cond.notify()
-        response.success, response.message, response.track_id = await future
+        if (reason := self._inactive_reason()) is not None:
+            response.success, response.message = False, reason
+            return response
+        future, answer = self._answering()
+        self.tracking.request_initialize(stamp_to_ns(request.header.stamp),
+                                         (request.x, request.y, request.width, request.height), answer,
+                                         self.image_topic)
+        result = await future
+        response.success, response.message, response.track_id = result.success, result.message, result.track_id
         return response
 
-    def _on_stop(self, request: Trigger.Request, response: Trigger.Response):
-        with self._cond:
-            stopped, self._track_id = self._track_id, 0
-        response.success = True
-        response.message = f"track {stopped} ended" if stopped else "no track was running"
+    async def _on_stop(self, request: Trigger.Request, response: Trigger.Response):
+        if (reason := self._inactive_reason()) is not None:
+            response.success, response.message = False, reason
+            return response
+        future, answer = self._answering()
+        self.tracking.request_stop(answer)
+        response.success, response.message = True, await future
         return response
+
+    def lifecycle_state(self) -> tuple[int, str]:
+        """Id and label of the current lifecycle state (what ~/get_state answers)."""
+        return self._state_machine.current_state
 
     def _publish_diagnostics(self) -> None:
-        summary = self.stats.summary()
-        with self._cond:
-            track_id = self._track_id
-        state = self._last_state if track_id else TrackState.IDLE
-        level, messages = DiagnosticStatus.OK, [state.name.lower()]
-        if self._last_input_error and time.monotonic() - self._last_input_error[0] < INPUT_ERROR_HOLD_S:
-            level = DiagnosticStatus.ERROR
-            messages.append(f"input error: {self._last_input_error[1]}")
+        label = self.lifecycle_state()[1]
+        if self.tracking is None:
+            level, message, values = (core.ERROR, self.configure_error, {}) if self.configure_error else \
+                (core.OK, label, {})
+            if self.configure_error:
+                message = f"{label}: {self.configure_error}"
+        else:
+            health = self.tracking.health()
+            level, values = health.level, health.values
+            message = health.message if self._active else f"{label}; {health.message}"
         recording_error = self.recording_error or (self.recorder.error if self.recorder else None)
         if recording_error:
-            level = max(level, DiagnosticStatus.WARN)
-            messages.append(f"not recording: {recording_error}")
-        elif state == TrackState.LOST:
-            level = max(level, DiagnosticStatus.WARN)
-        values = {"state": state.name, "track_id": track_id, **summary,
+            level = max(level, core.WARN)
+            message += f"; not recording: {recording_error}"
+        values = {"lifecycle_state": label, **values,
                   "recording": (str(self.recorder.path) if self.recorder and not recording_error
                                 else recording_error or "off")}
         if self.recorder is not None:
             values.update(bag_messages_written=self.recorder.messages_written,
                           bag_messages_dropped=self.recorder.messages_dropped)
-        if self._last_input_error:
-            values["last_input_error"] = self._last_input_error[1]
         status = DiagnosticStatus(
-            level=level, name=f"{self.get_name()}: tracker", hardware_id=self.get_fully_qualified_name(),
-            message="; ".join(messages),
+            level=bytes([level]), name=f"{self.get_name()}: tracker", hardware_id=self.get_fully_qualified_name(),
+            message=message,
             values=[KeyValue(key=key, value=f"{value:.3f}" if isinstance(value, float) else str(value))
                     for key, value in values.items()])
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
         self.diagnostics_publisher.publish(array)
 
-    # worker thread ----------------------------------------------------------------
+    # core.Outputs: called on the worker thread -----------------------------------------
 
-    def _work(self) -> None:
-        while True:
-            with self._cond:
-                self._cond.wait_for(lambda: self._stopping or self._init_request or self._waiting_frame)
-                if self._stopping:
-                    return
-                init, self._init_request = self._init_request, None
-                frame = None
-                if init is None:
-                    frame, self._waiting_frame = self._waiting_frame, None
-            if init is not None:
-                self._initialize(init)
-            else:
-                self._process(frame)
-
-    def _convert(self, frame: ReceivedFrame):
-        """The frame as an array, or None after reporting why it cannot be used."""
-        try:
-            if isinstance(frame.msg, Image):
-                return image_to_frame(frame.msg)
-            return compressed_to_frame(frame.msg)
-        except ImageConversionError as error:
-            self._report_input_error(str(error))
-            return None
-
-    def _initialize(self, init: InitRequest) -> None:
-        converted = self._convert(init.frame)
-        if converted is None:
-            self._answer(init, False, f"frame {init.frame.stamp_ns} ns is unusable: {self._last_input_error[1]}",
-                         0)
-            return
-        self.tracker.color = converted.color
-        try:
-            self.tracker.initialize(converted.image, init.box)
-        except TrackerInputError as error:
-            self._answer(init, False, f"box refused: {error}", 0)
-            return
-        with self._cond:
-            self._last_track_id += 1
-            self._track_id = track_id = self._last_track_id
-            # The init frame itself gets its Track (the given box) unless it was published already.
-            publish_init_frame = self._waiting_frame is init.frame
-            if publish_init_frame:
-                self._waiting_frame = None
-        self.stats.start_track()
-        self._last_state = TrackState.TRACKING
-        self._answer(init, True, f"tracking target {track_id} from frame {init.frame.stamp_ns} ns{init.note}",
-                     track_id)
-        if publish_init_frame:
-            self._publish_track(init.frame, converted, track_id, TrackState.TRACKING, init.box, 1.0, None)
-
-    def _answer(self, init: InitRequest, success: bool, message: str, track_id: int) -> None:
-        init.future.set_result((success, message, track_id))
-        self._init_answered.trigger()
-
-    def _process(self, frame: ReceivedFrame) -> None:
-        if frame.stamp_ns and frame.stamp_ns <= self._last_processed_stamp:
-            # Out of order, or the same frame again (raw and compressed copies): one Track per stamp.
-            return
-        waited_s = time.monotonic() - frame.received_at   # for the worker, busy with the previous frame
-        converted = self._convert(frame)
-        if converted is None:
-            self.stats.frame_rejected()
-            return
-        with self._cond:
-            track_id = self._track_id
-        if not track_id:
-            self._publish_track(frame, converted, 0, TrackState.IDLE, (0.0, 0.0, 0.0, 0.0), 0.0, None, waited_s)
-            return
-        self.tracker.color = converted.color
-        started = time.perf_counter()
-        try:
-            result = self.tracker.track(converted.image)
-        except TrackerInputError as error:
-            self._report_input_error(f"track {track_id} ended: {error}")
-            with self._cond:
-                if self._track_id == track_id:
-                    self._track_id = 0
-            self._publish_track(frame, converted, 0, TrackState.IDLE, (0.0, 0.0, 0.0, 0.0), 0.0, None)
-            return
-        self._last_state = result.state
-        self._publish_track(frame, converted, track_id, result.state, result.box, result.score,
-                            time.perf_counter() - started, waited_s)
-
-    def _publish_track(self, frame: ReceivedFrame, converted, track_id: int, state: TrackState, box,
-                       score: float, inference_s: float | None, waited_s: float | None = None) -> None:
-        track = Track(header=frame.msg.header, track_id=track_id, state=int(state), score=float(score))
-        track.x, track.y, track.width, track.height = (float(v) for v in box)
+    def publish_track(self, frame: core.ReceivedFrame, image, color: str, output: core.TrackOutput,
+                      settings: core.Settings) -> None:
+        track = Track(header=frame.msg.header, track_id=output.track_id, state=int(output.state),
+                      score=float(output.score))
+        track.x, track.y, track.width, track.height = (float(v) for v in output.box)
         self.track_publisher.publish(track)
-        now_ns = self.get_clock().now().nanoseconds
-        self._last_processed_stamp = frame.stamp_ns
-        self.stats.frame_processed((now_ns - frame.stamp_ns) * 1e-9, inference_s, score if track_id else None,
-                                   waited_s)
         if self.recorder is not None:
-            self.recorder.record(self.track_publisher.topic_name, track, now_ns)
-        if self._params["publish_debug_image"]:
+            self.recorder.record(self.track_publisher.topic_name, track, self.now_ns())
+        if settings.publish_debug_image:
             self.debug_image_publisher.publish(
-                frame_to_image(draw_track(converted.image, converted.color, track), "bgr", frame.msg.header))
-        if track_id:
-            match = self.matcher.add_prediction(frame.stamp_ns, Prediction(track_id, tuple(box), frame.msg.header))
-            if match is not None:
-                self._publish_error(*match)
+                frame_to_image(draw_track(image, color, track), "bgr", frame.msg.header))
 
-    def _publish_error(self, prediction: Prediction, ground_truth) -> None:
-        error = box_error(prediction.box, ground_truth, self._params["cle_threshold"])
+    def publish_error(self, prediction, error) -> None:
         msg = TrackError(header=prediction.header, track_id=prediction.track_id, cle=error.cle, iou=error.iou,
                          success=error.success)
         self.error_publisher.publish(msg)
-        if prediction.track_id == self._track_id:
-            self.stats.error_measured(error)
         if self.recorder is not None:
-            self.recorder.record(self.error_publisher.topic_name, msg, self.get_clock().now().nanoseconds)
+            self.recorder.record(self.error_publisher.topic_name, msg, self.now_ns())
 
-    # errors and shutdown ----------------------------------------------------------
+    def now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
 
-    def _log_error(self, message: str) -> None:
-        """Logs ``message``, but the same message at most once per LOG_REPEAT_S."""
-        now = time.monotonic()
-        if now - self._logged_at.get(message, -LOG_REPEAT_S) >= LOG_REPEAT_S:
-            self._logged_at[message] = now
-            self.get_logger().error(message)
+    def log(self, level: int, message: str) -> None:
+        getattr(self.get_logger(), LEVEL_NAMES[level])(message)
 
-    def _report_input_error(self, message: str) -> None:
-        self._last_input_error = (time.monotonic(), message)
-        self._log_error(message)
 
-    def destroy_node(self) -> None:
-        with self._cond:
-            self._stopping = True
-            self._cond.notify()
-        self._worker.join()
-        if self.recorder is not None:
-            self.recorder.close()
-            if self.recorder.error:
-                self.get_logger().error(self.recorder.error)
-        super().destroy_node()
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
+    # rclpy's own handlers would invalidate the context under the running worker; ours stop it first.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGTERM, _interrupt)
     try:
         node = TrackerNode()
-    except (CheckpointError, StartupError, ValueError) as error:
-        print(f"{NODE_NAME}: error: {error}", file=sys.stderr)
+    except (ParameterException, StartupError, ValueError) as error:
+        print(f"{NODE_NAME}: error: {one_line(error)}", file=sys.stderr)
         rclpy.try_shutdown()
         return 1
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
     try:
+        if node.get_parameter("autostart").value:
+            node.log_configure_error = False
+            configured = node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+            node.log_configure_error = True
+            if not configured:
+                print(f"{NODE_NAME}: error: {node.configure_error.removeprefix('configure failed: ')}",
+                      file=sys.stderr)
+                return 1
+            node.trigger_activate()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        if node.lifecycle_state()[0] != State.PRIMARY_STATE_FINALIZED:
+            node.trigger_shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
     return 0

@@ -12,6 +12,8 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 
 from dptracker_core.tracker.registry import BACKENDS
 
+from .conversions import DEFAULT_MAX_PIXELS
+
 VARIANTS = ("t", "b")
 PRECISIONS = ("fp32", "fp16", "bf16")
 IMAGE_QOS = ("sensor_data", "reliable")
@@ -41,6 +43,8 @@ class ParameterSpec:
 
 
 PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec("autostart", True, "configure and activate at start (lifecycle); false: wait in unconfigured "
+                  "for ~/change_state"),
     ParameterSpec("checkpoint", "", "DPTracker weights (.pth); empty: the bundled model "
                   "dptracker_core/assets/dptracker_<variant>_synthetic.pth"),
     ParameterSpec("variant", "t", "network variant: t = ViT-Tiny, b = ViT-Base", choices=VARIANTS),
@@ -64,6 +68,11 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   "decoded with OpenCV)"),
     ParameterSpec("frame_buffer_size", 30, "recent frames kept so that ~/initialize can use the frame the box "
                   "was drawn on (matched by stamp)", value_range=(1, 1000)),
+    ParameterSpec("frame_buffer_megabytes", 256, "the recent frames kept use at most this many MiB (the newest "
+                  "always stays)", value_range=(1, 65536)),
+    # Below Pillow's decompression-bomb limit (89.5 Mpx), which the compressed header check relies on.
+    ParameterSpec("max_image_pixels", DEFAULT_MAX_PIXELS, "larger images (width x height, raw or from a compressed "
+                  "header) are refused before decoding", value_range=(1, 80_000_000)),
     ParameterSpec("bag_path", "", "record tracks and errors to this rosbag2 folder (MCAP, must not exist); "
                   "empty: no recording"),
     ParameterSpec("record_images", False, "also record the input images into the bag"),
