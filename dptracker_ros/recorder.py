@@ -120,6 +120,7 @@ class BagRecorder:
         self.error: str | None = None
         self.messages_written = 0
         self.messages_dropped = 0
+        self._dropped_lock = threading.Lock()   # record() runs on the executor and the worker thread
         self._typestore = typestore or dptracker_typestore()
         self._queue: queue.Queue = queue.Queue(maxsize=queue_size)
         self._merged = _Merged()
@@ -140,7 +141,8 @@ class BagRecorder:
         try:
             self._queue.put_nowait((topic, msg, timestamp_ns))
         except queue.Full:
-            self.messages_dropped += 1
+            with self._dropped_lock:
+                self.messages_dropped += 1
 
     def close(self) -> None:
         """Write what is queued, close the open storage file and the metadata. Idempotent."""
