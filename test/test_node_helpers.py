@@ -45,8 +45,8 @@ TARGET_BOX = (280.0, 200.0, 60.0, 60.0)   # the block in frame 0
 class NodeProcess:
     """dptracker-node with the given parameters, output to a log file; killed at exit if still running."""
 
-    def __init__(self, log_path: Path, **parameters):
-        args = [str(NODE_EXECUTABLE), "--ros-args"]
+    def __init__(self, log_path: Path, ros_args: tuple[str, ...] = (), **parameters):
+        args = [str(NODE_EXECUTABLE), "--ros-args", *ros_args]
         for name, value in parameters.items():
             text = str(value).lower() if isinstance(value, bool) else str(value)
             args += ["-p", f"{name}:={text}"]
@@ -93,7 +93,7 @@ class NodeProcess:
 class RosPeer:
     """The test's rclpy side: publishes images and ground truth, records what the node publishes."""
 
-    def __init__(self, name: str = "dptracker_test_peer"):
+    def __init__(self, name: str = "dptracker_test_peer", namespace: str = ""):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.executors import SingleThreadedExecutor
@@ -112,15 +112,17 @@ class RosPeer:
         self.tracks, self.errors, self.diagnostics = [], [], []
         self.track_received_at = []
         reliable = QoSProfile(depth=50)
-        self.node.create_subscription(Track, "/dptracker/track", self._on_track, reliable)
-        self.node.create_subscription(TrackError, "/dptracker/error", self.errors.append, reliable)
+        self.namespace = namespace   # the node's, e.g. "/uav1"
+        node = f"{namespace}/dptracker"
+        self.node.create_subscription(Track, f"{node}/track", self._on_track, reliable)
+        self.node.create_subscription(TrackError, f"{node}/error", self.errors.append, reliable)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, reliable)
-        self.image_publisher = self.node.create_publisher(Image, "/image", QoSProfile(depth=5))
-        self.compressed_publisher = self.node.create_publisher(CompressedImage, "/image/compressed",
+        self.image_publisher = self.node.create_publisher(Image, f"{namespace}/image", QoSProfile(depth=5))
+        self.compressed_publisher = self.node.create_publisher(CompressedImage, f"{namespace}/image/compressed",
                                                                QoSProfile(depth=5))
-        self.ground_truth_publisher = self.node.create_publisher(Track, "/dptracker/ground_truth", reliable)
-        self.init_client = self.node.create_client(InitTrack, "/dptracker/initialize")
-        self.stop_client = self.node.create_client(Trigger, "/dptracker/stop")
+        self.ground_truth_publisher = self.node.create_publisher(Track, f"{node}/ground_truth", reliable)
+        self.init_client = self.node.create_client(InitTrack, f"{node}/initialize")
+        self.stop_client = self.node.create_client(Trigger, f"{node}/stop")
         self.InitTrack, self.Trigger = InitTrack, Trigger
 
     def _on_track(self, msg) -> None:
@@ -144,7 +146,7 @@ class RosPeer:
                     and (not compressed or self.compressed_publisher.get_subscription_count() > 0)
                     and self.ground_truth_publisher.get_subscription_count() > 0
                     and self.init_client.service_is_ready() and self.stop_client.service_is_ready()
-                    and self.node.count_publishers("/dptracker/track") > 0)
+                    and self.node.count_publishers(f"{self.namespace}/dptracker/track") > 0)
         self.spin_until(ready, timeout, "dptracker-node's topics and services", node)
 
     def stamp(self):
@@ -188,7 +190,8 @@ class RosPeer:
 
         def seen():
             found.extend(s for array in self.diagnostics[start:] for s in array.status
-                         if s.name.startswith("dptracker") and text in s.message)
+                         if s.name.startswith("dptracker") and s.hardware_id == f"{self.namespace}/dptracker"
+                         and text in s.message)
             return bool(found)
         self.spin_until(seen, timeout, f"a /diagnostics message containing {text!r}", node)
         return found[0]

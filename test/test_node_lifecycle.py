@@ -1,0 +1,128 @@
+"""dptracker as a managed node, driven over DDS through its lifecycle_msgs services."""
+import time
+
+import pytest
+
+from test_node_helpers import TARGET_BOX, NodeProcess, RosPeer, moving_block_frame, tiny_checkpoint  # noqa: F401
+
+pytestmark = pytest.mark.ros
+
+
+class Lifecycle:
+    """Clients of ~/change_state and ~/get_state of the node in ``peer``'s namespace."""
+
+    def __init__(self, peer: RosPeer):
+        from lifecycle_msgs.srv import ChangeState, GetState
+
+        self.peer = peer
+        base = f"{peer.namespace}/dptracker"
+        self.change_client = peer.node.create_client(ChangeState, f"{base}/change_state")
+        self.get_client = peer.node.create_client(GetState, f"{base}/get_state")
+
+    def wait_ready(self, node: NodeProcess) -> None:
+        self.peer.spin_until(lambda: self.change_client.service_is_ready() and self.get_client.service_is_ready(),
+                             60, "the lifecycle services", node)
+
+    def state(self, node: NodeProcess) -> str:
+        from lifecycle_msgs.srv import GetState
+
+        return self.peer.call(self.get_client, GetState.Request(), node).current_state.label
+
+    def change(self, transition: str, node: NodeProcess) -> bool:
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+
+        request = ChangeState.Request(transition=Transition(id=getattr(Transition, f"TRANSITION_{transition}")))
+        return self.peer.call(self.change_client, request, node, timeout=120).success
+
+
+def test_failed_configure_leaves_the_node_unconfigured_with_the_reason(tmp_path):
+    missing = tmp_path / "missing.pth"
+    with NodeProcess(tmp_path / "node.log", autostart=False, checkpoint=missing) as node:
+        peer = RosPeer()
+        try:
+            lifecycle = Lifecycle(peer)
+            lifecycle.wait_ready(node)
+            assert lifecycle.state(node) == "unconfigured"
+            assert not lifecycle.change("CONFIGURE", node)
+            assert lifecycle.state(node) == "unconfigured" and node.running()
+            status = peer.wait_diagnostic("configure failed", node)
+            assert status.level == status.ERROR
+            assert status.message == f"unconfigured: configure failed: {missing}: no such checkpoint file"
+            assert f"configure failed: {missing}: no such checkpoint file" in node.output()
+            peer.spin_until(peer.init_client.service_is_ready, 10, "~/initialize", node)
+            refused = peer.initialize(peer.image_message(moving_block_frame(0)).header, TARGET_BOX, node)
+            assert not refused.success and "not active (unconfigured)" in refused.message
+        finally:
+            peer.close()
+        assert node.stop() == 0
+
+
+def _tracks_again(peer, node, frame_index=0):
+    """Initialize on a fresh frame, then one more frame is tracked by that track."""
+    first = peer.image_message(moving_block_frame(frame_index))
+    peer.publish_and_wait_track(first, node)
+    response = peer.initialize(first.header, TARGET_BOX, node)
+    assert response.success, response.message
+    track = peer.publish_and_wait_track(peer.image_message(moving_block_frame(frame_index + 1)), node)
+    assert track.track_id == response.track_id and track.state != track.STATE_IDLE
+    return response.track_id
+
+
+def test_configure_activate_deactivate_activate_cleanup_round_trip(tiny_checkpoint, tmp_path):  # noqa: F811
+    with NodeProcess(tmp_path / "node.log", autostart=False, checkpoint=tiny_checkpoint,
+                     image_qos="reliable") as node:
+        peer = RosPeer()
+        try:
+            lifecycle = Lifecycle(peer)
+            lifecycle.wait_ready(node)
+            assert lifecycle.change("CONFIGURE", node) and lifecycle.state(node) == "inactive"
+            assert lifecycle.change("ACTIVATE", node) and lifecycle.state(node) == "active"
+            peer.wait_ready(node)
+            first_track = _tracks_again(peer, node)
+
+            assert lifecycle.change("DEACTIVATE", node) and lifecycle.state(node) == "inactive"
+            peer.spin_until(lambda: peer.image_publisher.get_subscription_count() == 0, 10,
+                            "the image subscription to go", node)
+            stop = peer.call(peer.stop_client, peer.Trigger.Request(), node)
+            assert not stop.success and "not active (inactive)" in stop.message
+            assert "inactive" in peer.wait_diagnostic("inactive", node).message
+
+            assert lifecycle.change("ACTIVATE", node) and lifecycle.state(node) == "active"
+            peer.wait_ready(node)
+            idle = peer.publish_and_wait_track(peer.image_message(moving_block_frame(3)), node)
+            assert (idle.state, idle.track_id) == (idle.STATE_IDLE, 0)   # deactivate ended the track
+            second_track = _tracks_again(peer, node, 2)
+            assert second_track == first_track + 1
+
+            assert lifecycle.change("DEACTIVATE", node) and lifecycle.change("CLEANUP", node)
+            assert lifecycle.state(node) == "unconfigured"
+            assert lifecycle.change("CONFIGURE", node) and lifecycle.change("ACTIVATE", node)
+            peer.wait_ready(node)
+            _tracks_again(peer, node, 4)
+        finally:
+            peer.close()
+        assert node.stop() == 0
+    assert "Traceback" not in node.output()
+
+
+def test_autostart_reaches_active_and_the_shutdown_transition_closes_the_bag(tiny_checkpoint, tmp_path):  # noqa: F811
+    from dptracker_ros.bag_report import read_bag
+
+    bag = tmp_path / "bag"
+    with NodeProcess(tmp_path / "node.log", checkpoint=tiny_checkpoint, bag_path=bag, image_qos="reliable") as node:
+        peer = RosPeer()
+        try:
+            lifecycle = Lifecycle(peer)
+            peer.wait_ready(node)
+            lifecycle.wait_ready(node)
+            assert lifecycle.state(node) == "active"
+            msg = peer.image_message(moving_block_frame(0))
+            peer.publish_and_wait_track(msg, node)
+            assert lifecycle.change("ACTIVE_SHUTDOWN", node) and lifecycle.state(node) == "finalized"
+            assert node.running()
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            assert read_bag(bag).stamps_ns.tolist() == [stamp]   # closed while the process lives on
+        finally:
+            peer.close()
+        assert node.stop() == 0
