@@ -58,7 +58,6 @@ RELIABLE_IMAGE_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
 DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 # Requests beyond the depth would be dropped unanswered; a ground station may send bursts.
 SERVICE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-LEVEL_NAMES = {core.OK: "info", core.WARN: "warn", core.ERROR: "error"}
 
 
 class StartupError(RuntimeError):
@@ -368,7 +367,14 @@ class TrackerNode(LifecycleNode):
         return self.get_clock().now().nanoseconds
 
     def log(self, level: int, message: str) -> None:
-        getattr(self.get_logger(), LEVEL_NAMES[level])(message)
+        # One call site per severity: rclpy refuses a call site whose severity changes.
+        logger = self.get_logger()
+        if level == core.ERROR:
+            logger.error(message)
+        elif level == core.WARN:
+            logger.warning(message)
+        else:
+            logger.info(message)
 
 
 def _interrupt(signum, frame) -> None:
