@@ -43,3 +43,18 @@ def test_unwritable_bag_path_and_initialize_before_frames(tiny_checkpoint, tmp_p
             peer.close()
         assert node.stop() == 0
     assert node.output().count("not recording") == 1
+
+
+@pytest.mark.parametrize("parameters, reason", [
+    ({"num_threads": 0}, "num_threads out of range"),
+    ({"score_threshold": "abc"}, "'score_threshold' to 'abc' of type 'STRING', expecting type 'DOUBLE'"),
+    ({"device": "bogus"}, "device string: bogus"),
+    ({"score_threshold": 0.5}, "score_threshold 0.5 must not exceed found_score_threshold 0.4"),
+    ({"backend": "tensorrt"}, "backend='tensorrt' must be one of torch, onnxruntime, openvino"),
+], ids=["out-of-range", "wrong-type", "bad-device", "thresholds", "bad-choice"])
+def test_invalid_start_parameters_exit_with_one_line(parameters, reason, tiny_checkpoint, tmp_path):  # noqa: F811
+    with NodeProcess(tmp_path / "node.log", checkpoint=tiny_checkpoint, **parameters) as node:
+        returncode = node.wait_exit()
+    lines = node.output().strip().splitlines()
+    assert returncode == 1
+    assert len(lines) == 1 and lines[0].startswith("dptracker: error: ") and reason in lines[0], lines
