@@ -1,6 +1,10 @@
 """Launch the DPTracker node with config/dptracker.yaml (for a colcon install with launch_ros).
 
   ros2 launch dptracker_ros dptracker.launch.py image:=/camera/image_raw bag_path:=/data/run1
+  ros2 launch dptracker_ros dptracker.launch.py namespace:=uav2 image:=/uav2/camera/image_raw
+  ros2 launch dptracker_ros dptracker.launch.py autostart:=false   # then configure/activate via ~/change_state
+
+The compressed topic (subscribe_compressed) is <image>/compressed, as image_transport names it.
 """
 import os
 
@@ -9,30 +13,33 @@ from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
 
 
 def generate_launch_description():
     default_params = os.path.join(get_package_share_directory('dptracker_ros'), 'config', 'dptracker.yaml')
     return LaunchDescription([
+        DeclareLaunchArgument('namespace', default_value='', description='namespace of the node, e.g. uav1'),
         DeclareLaunchArgument('image', default_value='/camera/image_raw', description='camera image topic'),
         DeclareLaunchArgument('params_file', default_value=default_params, description='node parameters'),
         DeclareLaunchArgument('checkpoint', default_value='', description='weights; empty: bundled model'),
         DeclareLaunchArgument('bag_path', default_value='', description='record to this bag; empty: off'),
+        DeclareLaunchArgument('autostart', default_value='true',
+                              description='configure and activate at start; false: a lifecycle manager does'),
         Node(
             package='dptracker_ros',
             executable='tracker_node',
             name='dptracker',
+            namespace=LaunchConfiguration('namespace'),
             output='screen',
             parameters=[
                 LaunchConfiguration('params_file'),
                 {
                     'checkpoint': LaunchConfiguration('checkpoint'),
                     'bag_path': LaunchConfiguration('bag_path'),
+                    'autostart': ParameterValue(LaunchConfiguration('autostart'), value_type=bool),
                 },
             ],
-            remappings=[
-                ('image', LaunchConfiguration('image')),
-                ('image/compressed', [LaunchConfiguration('image'), '/compressed']),
-            ],
+            remappings=[('image', LaunchConfiguration('image'))],
         ),
     ])

@@ -33,7 +33,18 @@ def test_launch_names_the_node_and_an_installed_executable(repo_root):
     scripts = re.findall(r"'([\w-]+) = ([\w.]+):main'", (repo_root / "setup.py").read_text())
     assert (ast.literal_eval(keywords["executable"]), "dptracker_ros.node") in scripts
     remapped = {ast.literal_eval(pair.elts[0]) for pair in keywords["remappings"].elts}
-    assert remapped == {"image", "image/compressed"}
+    assert remapped == {"image"}   # image/compressed follows it inside the node
+
+
+def test_launch_arguments_cover_namespace_and_autostart(repo_root):
+    tree = launch_tree(repo_root)
+    declared = {ast.literal_eval(n.args[0]) for n in ast.walk(tree)
+                if isinstance(n, ast.Call) and getattr(n.func, "id", None) == "DeclareLaunchArgument"}
+    used = {ast.literal_eval(n.args[0]) for n in ast.walk(tree)
+            if isinstance(n, ast.Call) and getattr(n.func, "id", None) == "LaunchConfiguration"}
+    assert used == declared and {"namespace", "autostart", "image"} <= declared
+    keywords = node_call(tree)
+    assert ast.literal_eval(keywords["namespace"].args[0]) == "namespace"
 
 
 def test_launch_defines_generate_launch_description(repo_root):
