@@ -4,15 +4,19 @@ colcon does not look for packages inside a package folder, so the nested
 dptracker_interfaces is given as a base path of its own.
 """
 import os
+import signal
 import subprocess
 from pathlib import Path
 
 import pytest
 
+from test_node_helpers import Lifecycle, RosPeer
+
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.mark.slow
+@pytest.mark.ros
 def test_colcon_build_both_packages(tmp_path, venv_prefix):
     colcon = venv_prefix / 'bin' / 'colcon'
     if not colcon.exists():
@@ -62,3 +66,40 @@ def test_colcon_build_both_packages(tmp_path, venv_prefix):
     iface_file, ros_file = r.stdout.split()[-2:]
     assert iface_file.startswith(str(install / 'dptracker_interfaces')), r.stdout
     assert ros_file.startswith(str(install / 'dptracker_ros')), r.stdout
+
+    # The installed node, with the bundled model of the install, walks to active over its lifecycle services.
+    log = tmp_path / 'node.log'
+    node_script = ros / 'lib' / 'dptracker_ros' / 'dptracker-node'
+    with open(log, 'wb') as output:
+        process = subprocess.Popen(
+            ['bash', '-c', f'source install/setup.bash && exec {node_script} --ros-args -p autostart:=false'],
+            cwd=ws, env=dict(env, PYTHONUNBUFFERED='1'), stdout=output, stderr=subprocess.STDOUT)
+    node = _InstalledNode(process, log)
+    peer = RosPeer('colcon_peer')
+    try:
+        lifecycle = Lifecycle(peer)
+        lifecycle.wait_ready(node)
+        assert lifecycle.state(node) == 'unconfigured'
+        assert lifecycle.change('CONFIGURE', node), node.output()
+        assert lifecycle.change('ACTIVATE', node) and lifecycle.state(node) == 'active'
+        peer.wait_ready(node)
+    finally:
+        peer.close()
+        process.send_signal(signal.SIGINT)
+        returncode = process.wait(30)
+    assert returncode == 0, node.output()
+    loaded = next(line for line in node.output().splitlines() if 'loaded ' in line)
+    assert str(ros) in loaded, loaded   # the model of the install, loaded by the installed code
+
+
+class _InstalledNode:
+    """What RosPeer.spin_until needs of a node process."""
+
+    def __init__(self, process, log):
+        self.process, self.log = process, log
+
+    def running(self):
+        return self.process.poll() is None
+
+    def output(self):
+        return self.log.read_text(errors='replace')

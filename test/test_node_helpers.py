@@ -202,3 +202,31 @@ class RosPeer:
         self.executor.shutdown()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
+
+
+class Lifecycle:
+    """Clients of ~/change_state and ~/get_state of the node in ``peer``'s namespace."""
+
+    def __init__(self, peer: RosPeer):
+        from lifecycle_msgs.srv import ChangeState, GetState
+
+        self.peer = peer
+        base = f"{peer.namespace}/dptracker"
+        self.change_client = peer.node.create_client(ChangeState, f"{base}/change_state")
+        self.get_client = peer.node.create_client(GetState, f"{base}/get_state")
+
+    def wait_ready(self, node: NodeProcess) -> None:
+        self.peer.spin_until(lambda: self.change_client.service_is_ready() and self.get_client.service_is_ready(),
+                             60, "the lifecycle services", node)
+
+    def state(self, node: NodeProcess) -> str:
+        from lifecycle_msgs.srv import GetState
+
+        return self.peer.call(self.get_client, GetState.Request(), node).current_state.label
+
+    def change(self, transition: str, node: NodeProcess) -> bool:
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+
+        request = ChangeState.Request(transition=Transition(id=getattr(Transition, f"TRANSITION_{transition}")))
+        return self.peer.call(self.change_client, request, node, timeout=120).success

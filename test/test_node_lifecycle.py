@@ -1,39 +1,10 @@
 """dptracker as a managed node, driven over DDS through its lifecycle_msgs services."""
-import time
-
 import pytest
 
-from test_node_helpers import TARGET_BOX, NodeProcess, RosPeer, moving_block_frame, tiny_checkpoint  # noqa: F401
+from test_node_helpers import (TARGET_BOX, Lifecycle, NodeProcess, RosPeer, moving_block_frame,  # noqa: F401
+                               tiny_checkpoint)
 
 pytestmark = pytest.mark.ros
-
-
-class Lifecycle:
-    """Clients of ~/change_state and ~/get_state of the node in ``peer``'s namespace."""
-
-    def __init__(self, peer: RosPeer):
-        from lifecycle_msgs.srv import ChangeState, GetState
-
-        self.peer = peer
-        base = f"{peer.namespace}/dptracker"
-        self.change_client = peer.node.create_client(ChangeState, f"{base}/change_state")
-        self.get_client = peer.node.create_client(GetState, f"{base}/get_state")
-
-    def wait_ready(self, node: NodeProcess) -> None:
-        self.peer.spin_until(lambda: self.change_client.service_is_ready() and self.get_client.service_is_ready(),
-                             60, "the lifecycle services", node)
-
-    def state(self, node: NodeProcess) -> str:
-        from lifecycle_msgs.srv import GetState
-
-        return self.peer.call(self.get_client, GetState.Request(), node).current_state.label
-
-    def change(self, transition: str, node: NodeProcess) -> bool:
-        from lifecycle_msgs.msg import Transition
-        from lifecycle_msgs.srv import ChangeState
-
-        request = ChangeState.Request(transition=Transition(id=getattr(Transition, f"TRANSITION_{transition}")))
-        return self.peer.call(self.change_client, request, node, timeout=120).success
 
 
 def test_failed_configure_leaves_the_node_unconfigured_with_the_reason(tmp_path):
