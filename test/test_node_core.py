@@ -110,59 +110,52 @@ class Answers:
         return self.values
 
 
-def test_frames_arriving_while_the_worker_is_busy_replace_the_waiting_one():
-    tracker, outputs = FakeTracker(), Recorder()
-    tracking = make_core(tracker, outputs)
-    tracking.start()
-    try:
-        tracking.frame_received(frame(1))
-        answers = Answers()
-        tracking.request_initialize(1, (10, 10, 5, 5), answers, "/image")
-        assert answers.wait()[0].success
-        tracker.gate = threading.Event()
-        tracking.frame_received(frame(2))
-        assert tracker.started.wait(5)          # the worker is inside track() for frame 2
-        for stamp in (3, 4, 5):                 # each replaces the waiting one: 3 and 4 dropped
-            tracking.frame_received(frame(stamp))
-        tracker.gate.set()
-        tracks = outputs.wait_tracks(3)
-        time.sleep(0.2)
-        assert [stamp for stamp, _ in outputs.tracks] == [1, 2, 5]
-        summary = tracking.stats.summary()
-        assert (summary["frames_received"], summary["frames_dropped"], summary["frames_processed"]) == (5, 2, 3)
-        assert tracks[0][1].box == (10, 10, 5, 5) and tracks[0][1].track_id == 1   # the init frame's own Track
-    finally:
-        tracking.close()
+def start_track(tracking, answers, stamp=1):
+    """A track on (10, 10, 5, 5) of a new frame ``stamp``, once the worker has started it."""
+    tracking.frame_received(frame(stamp))
+    tracking.request_initialize(stamp, (10, 10, 5, 5), answers, "/image")
+    assert answers.wait()[-1].success
 
 
-def test_a_newer_initialize_supersedes_a_waiting_one_and_a_stop_after_an_initialize_ends_it():
-    tracker, outputs = FakeTracker(), Recorder()
-    tracking = make_core(tracker, outputs)
-    tracking.start()
-    try:
-        tracking.frame_received(frame(1))
-        first = Answers()
-        tracking.request_initialize(1, (10, 10, 5, 5), first, "/image")
-        assert first.wait()[0].track_id == 1
-        tracker.gate = threading.Event()
-        tracking.frame_received(frame(2))
-        assert tracker.started.wait(5)
-        superseded, newer, stop, last = Answers(), Answers(), Answers(), Answers()
-        tracking.request_initialize(1, (10, 10, 5, 5), superseded, "/image")
-        tracking.request_initialize(1, (20, 20, 5, 5), newer, "/image")
-        tracking.request_stop(stop)
-        tracking.request_initialize(1, (30, 30, 5, 5), last, "/image")
-        tracker.gate.set()
-        assert superseded.wait()[0] == core.InitAnswer(False, "superseded by a newer initialize request", 0)
-        assert newer.wait()[0].success and newer.values[0].track_id == 2
-        assert stop.wait() == ["track 2 ended"]     # applied after the initialize sent before it
-        assert last.wait()[0].track_id == 3          # a stop between two initializes: both apply
-        tracking.request_stop(stop)
-        assert stop.wait(2)[1] == "track 3 ended"
-        tracking.frame_received(frame(3))
-        assert outputs.wait_tracks(3)[-1] == (3, core.TrackOutput(0, TrackState.IDLE, core.IDLE_BOX, 0.0))
-    finally:
-        tracking.close()
+def hold_worker_in_track(tracking, tracker, answers):
+    """Track 1 starts on frame 1; then the worker is held inside track() of frame 2 until ``tracker.gate``."""
+    start_track(tracking, answers)
+    tracker.gate = threading.Event()
+    tracking.frame_received(frame(2))
+    assert tracker.started.wait(5)
+
+
+def test_frames_arriving_while_the_worker_is_busy_replace_the_waiting_one(running):
+    tracking, tracker, outputs = running
+    hold_worker_in_track(tracking, tracker, Answers())
+    for stamp in (3, 4, 5):                 # each replaces the waiting one: 3 and 4 dropped
+        tracking.frame_received(frame(stamp))
+    tracker.gate.set()
+    tracks = outputs.wait_tracks(3)
+    time.sleep(0.2)
+    assert [stamp for stamp, _ in outputs.tracks] == [1, 2, 5]
+    summary = tracking.stats.summary()
+    assert (summary["frames_received"], summary["frames_dropped"], summary["frames_processed"]) == (5, 2, 3)
+    assert tracks[0][1].box == (10, 10, 5, 5) and tracks[0][1].track_id == 1   # the init frame's own Track
+
+
+def test_a_newer_initialize_supersedes_a_waiting_one_and_a_stop_after_an_initialize_ends_it(running):
+    tracking, tracker, outputs = running
+    hold_worker_in_track(tracking, tracker, Answers())
+    superseded, newer, stop, last = Answers(), Answers(), Answers(), Answers()
+    tracking.request_initialize(1, (10, 10, 5, 5), superseded, "/image")
+    tracking.request_initialize(1, (20, 20, 5, 5), newer, "/image")
+    tracking.request_stop(stop)
+    tracking.request_initialize(1, (30, 30, 5, 5), last, "/image")
+    tracker.gate.set()
+    assert superseded.wait()[0] == core.InitAnswer(False, "superseded by a newer initialize request", 0)
+    assert newer.wait()[0].success and newer.values[0].track_id == 2
+    assert stop.wait() == ["track 2 ended"]     # applied after the initialize sent before it
+    assert last.wait()[0].track_id == 3          # a stop between two initializes: both apply
+    tracking.request_stop(stop)
+    assert stop.wait(2)[1] == "track 3 ended"
+    tracking.frame_received(frame(3))
+    assert outputs.wait_tracks(3)[-1] == (3, core.TrackOutput(0, TrackState.IDLE, core.IDLE_BOX, 0.0))
 
 
 def test_initialize_matches_the_stamp_and_falls_back_to_the_latest_frame(running):
@@ -197,10 +190,7 @@ def test_the_frame_ring_is_bounded_in_count_and_bytes(running):
 
 def test_ground_truth_pairs_by_stamp_and_non_finite_boxes_are_ignored(running):
     tracking, tracker, outputs = running
-    tracking.frame_received(frame(1))
-    answers = Answers()
-    tracking.request_initialize(1, (10, 10, 5, 5), answers, "/image")
-    answers.wait()
+    start_track(tracking, Answers())
     tracking.ground_truth_received(2, (11, 10, 5, 5))     # before its frame
     tracking.ground_truth_received(3, (math.nan, 10, 5, 5))
     tracking.frame_received(frame(2))
@@ -232,10 +222,7 @@ def test_stamps_going_back_start_a_new_time_base_logged_once(running):
 
 def test_runtime_settings_take_effect_at_the_next_frame(running):
     tracking, tracker, outputs = running
-    tracking.frame_received(frame(1))
-    answers = Answers()
-    tracking.request_initialize(1, (10, 10, 5, 5), answers, "/image")
-    answers.wait()
+    start_track(tracking, Answers())
     stricter = TrackerConfig(lost_score=0.5, found_score=0.6)
     tracking.update_settings(dataclasses.replace(SETTINGS, tracker_config=stricter))
     tracking.frame_received(frame(2))
@@ -252,10 +239,7 @@ def test_bad_input_is_reported_and_a_failing_tracker_ends_the_track_not_the_work
     health = tracking.health()
     assert health.level == core.ERROR and "undecodable test frame" in health.message
 
-    tracking.frame_received(frame(2))
-    answers = Answers()
-    tracking.request_initialize(2, (10, 10, 5, 5), answers, "/image")
-    answers.wait()
+    start_track(tracking, Answers(), stamp=2)
     tracker.fail_with = RuntimeError("backend lost its device")
     tracking.frame_received(frame(3))
     deadline = time.monotonic() + 5
@@ -282,24 +266,14 @@ def test_boxes_larger_than_the_image_are_refused(running):
     assert accepted.success
 
 
-def test_reset_refuses_pending_requests_and_ends_the_track():
-    tracker, outputs = FakeTracker(), Recorder()
-    tracking = make_core(tracker, outputs)
-    tracking.start()
-    try:
-        tracking.frame_received(frame(1))
-        answers = Answers()
-        tracking.request_initialize(1, (10, 10, 5, 5), answers, "/image")
-        answers.wait()
-        tracker.gate = threading.Event()
-        tracking.frame_received(frame(2))
-        assert tracker.started.wait(5)
-        pending = Answers()
-        tracking.request_initialize(2, (10, 10, 5, 5), pending, "/image")
-        tracking.reset("the node was deactivated")
-        assert pending.wait()[0] == core.InitAnswer(False, "not started: the node was deactivated", 0)
-        tracker.gate.set()
-        tracking.request_stop(answers)
-        assert answers.wait(2)[1] == "no track was running"
-    finally:
-        tracking.close()
+def test_reset_refuses_pending_requests_and_ends_the_track(running):
+    tracking, tracker, outputs = running
+    answers = Answers()
+    hold_worker_in_track(tracking, tracker, answers)
+    pending = Answers()
+    tracking.request_initialize(2, (10, 10, 5, 5), pending, "/image")
+    tracking.reset("the node was deactivated")
+    assert pending.wait()[0] == core.InitAnswer(False, "not started: the node was deactivated", 0)
+    tracker.gate.set()
+    tracking.request_stop(answers)
+    assert answers.wait(2)[1] == "no track was running"
