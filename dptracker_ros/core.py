@@ -143,6 +143,20 @@ class TrackingCore:
     def start(self) -> None:
         self._worker.start()
 
+    def restart_worker_if_dead(self) -> bool:
+        """Start a new worker when the last one ended unexpectedly (a BaseException); True when it did."""
+        with self._cond:
+            if self._stopping or self._worker.ident is None or self._worker.is_alive():
+                return False
+            reason = "the worker thread had died and was restarted; track ended"
+            self._track_id = 0
+            self._counters["worker_restarts"] += 1
+            self._last_error = (time.monotonic(), reason)
+            self._worker = threading.Thread(target=self._work, name="dptracker-worker", daemon=True)
+            self._worker.start()
+        self._log(ERROR, reason)
+        return True
+
     def close(self) -> None:
         """Stop the worker after the item in hand; pending requests are answered as refused."""
         self.reset("the tracker is shutting down")
@@ -238,7 +252,8 @@ class TrackingCore:
             level = WARN
         values = {"state": state.name, "track_id": track_id, **summary,
                   **{name: counters.get(name, 0) for name in
-                     ("frames_out_of_order", "time_base_resets", "ground_truth_ignored", "worker_errors")}}
+                     ("frames_out_of_order", "time_base_resets", "ground_truth_ignored", "worker_errors",
+                      "worker_restarts")}}
         if last_error:
             values["last_error"] = last_error[1]
         return Health(level, "; ".join(messages), values)
@@ -274,11 +289,12 @@ class TrackingCore:
                 self._worker_failed(error, request)
 
     def _worker_failed(self, error: Exception, request) -> None:
+        reason = f"worker error, track ended: {type(error).__name__}: {error}"
         with self._cond:
             self._track_id = 0
             self._counters["worker_errors"] += 1
-        reason = f"worker error, track ended: {type(error).__name__}: {error}"
-        self._report_error(reason, "".join(traceback.format_exception(error)).rstrip())
+            self._last_error = (time.monotonic(), reason)
+        self._log_once(ERROR, reason, "".join(traceback.format_exception(error)).rstrip())
         if isinstance(request, _Initialize):
             request.answer(InitAnswer(False, reason, 0))
         elif isinstance(request, _Stop):
@@ -423,8 +439,8 @@ class TrackingCore:
         with self._cond:
             self._counters[name] += 1
 
-    def _report_error(self, message: str, logged: str | None = None) -> None:
-        """``message`` into the health for INPUT_ERROR_HOLD_S and (or ``logged``, e.g. with a traceback) the log."""
+    def _report_error(self, message: str) -> None:
+        """``message`` into the health for INPUT_ERROR_HOLD_S, and into the log."""
         with self._cond:
             self._last_error = (time.monotonic(), message)
-        self._log_once(ERROR, message, logged or message)
+        self._log(ERROR, message)

@@ -47,6 +47,7 @@ from .parameters import IMAGE_QOS, PARAMETERS
 from .recorder import BagRecorder, RecordingError
 
 NODE_NAME = "dptracker"
+SHUTDOWN_FROM = (State.PRIMARY_STATE_UNCONFIGURED, State.PRIMARY_STATE_INACTIVE, State.PRIMARY_STATE_ACTIVE)
 STATE_NAMES = {state.value: state.name for state in TrackState}
 
 TRACK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
@@ -218,9 +219,13 @@ class TrackerNode(LifecycleNode):
         return super().on_cleanup(state)
 
     def on_shutdown(self, state) -> TransitionCallbackReturn:
+        self.close()
+        return TransitionCallbackReturn.SUCCESS
+
+    def close(self) -> None:
+        """End the stream and free everything, from any state (also one interrupted mid-transition)."""
         self._end_stream("the node is shutting down")
         self._release()
-        return TransitionCallbackReturn.SUCCESS
 
     def _end_stream(self, reason: str) -> None:
         for subscription in self._subscriptions_live:
@@ -320,6 +325,7 @@ class TrackerNode(LifecycleNode):
             if self.configure_error:
                 message = f"{label}: {self.configure_error}"
         else:
+            self.tracking.restart_worker_if_dead()
             health = self.tracking.health()
             level, values = health.level, health.values
             message = health.message if self._active else f"{label}; {health.message}"
@@ -407,8 +413,10 @@ def main(args=None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if node.lifecycle_state()[0] != State.PRIMARY_STATE_FINALIZED:
+        if node.lifecycle_state()[0] in SHUTDOWN_FROM:
             node.trigger_shutdown()
+        else:   # finalized already, or interrupted inside a transition
+            node.close()
         node.destroy_node()
         rclpy.try_shutdown()
     return 0

@@ -277,3 +277,21 @@ def test_reset_refuses_pending_requests_and_ends_the_track(running):
     tracker.gate.set()
     tracking.request_stop(answers)
     assert answers.wait(2)[1] == "no track was running"
+
+
+def test_a_worker_that_dies_anyway_is_restarted_and_reported(running):
+    tracking, tracker, outputs = running
+    start_track(tracking, Answers())
+    tracker.fail_with = SystemExit("not an Exception: ends the thread")
+    tracking.frame_received(frame(2))
+    deadline = time.monotonic() + 5
+    while not tracking.restart_worker_if_dead():
+        assert time.monotonic() < deadline, "the worker did not die"
+        time.sleep(0.01)
+    health = tracking.health()
+    assert health.level == core.ERROR and "worker thread had died and was restarted" in health.message
+    assert (health.values["worker_restarts"], health.values["track_id"]) == (1, 0)
+    tracker.fail_with = None
+    tracking.frame_received(frame(3))
+    assert outputs.wait_tracks(2)[-1][0] == 3
+    assert not tracking.restart_worker_if_dead()
