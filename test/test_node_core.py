@@ -279,6 +279,7 @@ def test_reset_refuses_pending_requests_and_ends_the_track(running):
     assert answers.wait(2)[1] == "no track was running"
 
 
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")   # on purpose
 def test_a_worker_that_dies_anyway_is_restarted_and_reported(running):
     tracking, tracker, outputs = running
     start_track(tracking, Answers())
