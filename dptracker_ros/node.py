@@ -413,6 +413,9 @@ def main(args=None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        # A second Ctrl-C must not cut the bag's closing short.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         if node.lifecycle_state()[0] in SHUTDOWN_FROM:
             node.trigger_shutdown()
         else:   # finalized already, or interrupted inside a transition

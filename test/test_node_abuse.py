@@ -196,7 +196,9 @@ def test_sigint_while_tracking_exits_cleanly_and_the_bag_holds_every_track(runni
         index += 1
         if index == 20:
             node.process.send_signal(signal.SIGINT)
-    assert node.stop() == 0
+        elif index == 25:
+            node.process.send_signal(signal.SIGINT)   # impatient: a second one while it closes the bag
+    assert node.wait_exit() == 0
     output = node.output()
     assert "Traceback" not in output and "context is invalid" not in output, output
     received = {t.header.stamp.sec * SECOND + t.header.stamp.nanosec for t in peer.tracks}
