@@ -113,3 +113,18 @@ def test_frame_to_image_round_trip(color):
 
 def test_every_encoding_is_tested():
     assert set(ENCODINGS) == {"bgr8", "rgb8", "bgra8", "rgba8", "mono8", "mono16", "yuv422", "yuv422_yuy2"}
+
+
+@pytest.mark.parametrize("extension", [".png", ".jpg"])
+def test_compressed_images_above_the_pixel_limit_are_refused_from_their_header(extension):
+    ok, data = cv2.imencode(extension, BGR)   # 8x6 = 48 px
+    msg = CompressedImage(format=extension[1:], data=data.tobytes())
+    assert compressed_to_frame(msg, max_pixels=48).image.shape == BGR.shape
+    with pytest.raises(ImageConversionError, match="compressed image 8x6 has more than 47 pixels"):
+        compressed_to_frame(msg, max_pixels=47)
+
+
+def test_raw_images_above_the_pixel_limit_are_refused():
+    assert image_to_frame(message(BGR, "bgr8"), max_pixels=48).image.shape == BGR.shape
+    with pytest.raises(ImageConversionError, match="image 8x6 has more than 47 pixels"):
+        image_to_frame(message(BGR, "bgr8"), max_pixels=47)
