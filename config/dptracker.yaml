@@ -5,9 +5,9 @@ dptracker:
     autostart: true                 # configure + activate at start; false: wait for ~/change_state
     checkpoint: ""                  # empty: bundled dptracker_core/assets/dptracker_<variant>_synthetic.pth
     variant: "t"                    # t (ViT-Tiny) or b (ViT-Base)
-    backend: "torch"                # torch, onnxruntime or openvino
+    backend: "auto"                 # auto (fastest gated path for this CPU), torch, onnxruntime or openvino
     device: "cpu"
-    precision: "fp32"               # fp32, fp16 or bf16
+    precision: "auto"               # auto, fp32, fp16 or bf16
     num_threads: 1                  # inference threads; leave a core to ROS
     score_threshold: 0.25           # LOST after lost_frames frames below this score
     found_score_threshold: 0.4      # TRACKING again at a frame scoring at least this

@@ -21,8 +21,10 @@ import time
 
 import numpy as np
 
-DEFAULT_CONFIGS = ("t:torch:fp32", "t:torch:bf16", "t:onnxruntime:fp32", "t:openvino:fp32", "t:openvino:bf16",
-                   "b:torch:fp32", "b:openvino:fp32", "b:openvino:bf16", "opencv:csrt", "opencv:kcf")
+# "auto:auto" is the default path (tracker.paths): what Tracker.from_checkpoint and the node use.
+DEFAULT_CONFIGS = ("t:auto:auto", "t:torch:fp32", "t:torch:bf16", "t:onnxruntime:fp32", "t:openvino:fp32",
+                   "t:openvino:bf16", "b:auto:auto", "b:torch:fp32", "b:openvino:fp32", "b:openvino:bf16",
+                   "opencv:csrt", "opencv:kcf")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,6 +71,7 @@ class BenchResult:
     max_box_deviation_px: float | None = None
     forward_max_error: float | None = None
     x_csrt: float | None = None
+    path: str = ""                  # the backend and precision that ran (resolves "auto")
 
 
 GROUND_TRUTH_FILE = "groundtruth.txt"
@@ -137,11 +140,12 @@ def _run_config(spec: str, directory: str, checkpoints: dict, threads: int, queu
     success, precision = _accuracy(boxes, ground_truth)
     peak_rss_mb = _peak_rss_mb()
     forward_error = None
-    if config.precision != "fp32":
+    path = "" if config.is_opencv else str(tracker.path)
+    if not config.is_opencv and tracker.path.precision != "fp32":
         forward_error = _forward_error(tracker, first, ground_truth[0], checkpoints[config.variant], config.variant)
     median = float(np.median(times))
     queue.put((BenchResult(spec, median, float(np.percentile(times, 95)), 1000 / median, peak_rss_mb, success,
-                           precision, forward_max_error=forward_error), boxes))
+                           precision, forward_max_error=forward_error, path=path), boxes))
 
 
 def _forward_error(tracker, image, box, checkpoint, variant) -> float:
@@ -201,12 +205,12 @@ def run(configs, num_frames: int, seed: int, threads: int, checkpoints: dict) ->
             result.x_csrt = csrt.median_ms / result.median_ms
         config = BenchConfig(result.name)
         fp32 = config.fp32_twin if config.fp32_twin in boxes else f"{config.variant}:torch:fp32"
-        if config.precision != "fp32" and fp32 in boxes:
+        if result.path and not result.path.endswith("fp32") and fp32 in boxes:
             result.max_box_deviation_px = float(np.abs(boxes[result.name] - boxes[fp32]).max())
     return results
 
 
-HEADER = (f"{'tracker':<22}{'median ms':>10}{'p95 ms':>9}{'FPS':>8}{'RSS MB':>8}{'AUC %':>7}{'P@20 %':>8}"
+HEADER = (f"{'tracker':<22}{'path':<18}{'median ms':>10}{'p95 ms':>9}{'FPS':>8}{'RSS MB':>8}{'AUC %':>7}{'P@20 %':>8}"
           f"{'x CSRT':>8}{'box dev px':>11}{'fwd err':>9}")
 
 
@@ -214,9 +218,19 @@ def format_row(r: BenchResult) -> str:
     def optional(value, width, fmt):
         return f"{value:>{width}{fmt}}" if value is not None else f"{'-':>{width}}"
 
-    return (f"{r.name:<22}{r.median_ms:>10.2f}{r.p95_ms:>9.2f}{r.fps:>8.1f}{r.peak_rss_mb:>8.0f}"
+    return (f"{r.name:<22}{r.path:<18}{r.median_ms:>10.2f}{r.p95_ms:>9.2f}{r.fps:>8.1f}{r.peak_rss_mb:>8.0f}"
             f"{r.success_auc:>7.1f}{r.precision_20px:>8.1f}{optional(r.x_csrt, 8, '.2f')}"
             f"{optional(r.max_box_deviation_px, 11, '.3f')}{optional(r.forward_max_error, 9, '.2e')}")
+
+
+def cpu_description() -> str:
+    """lscpu's model name and whether the CPU has AMX and AVX-512 BF16 (speed figures depend on them)."""
+    from .tracker.paths import cpu_flags
+
+    model = next((line.split(":", 1)[1].strip() for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines()
+                  if line.startswith("model name")), "unknown CPU")
+    flags = cpu_flags()
+    return f"{model}, AMX {'yes' if 'amx_bf16' in flags else 'no'}, AVX512-BF16 {'yes' if 'avx512_bf16' in flags else 'no'}"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -237,7 +251,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.configs is None and torch.cuda.is_available():
         configs += ["t:torch:fp32@cuda", "b:torch:fp32@cuda"]
     checkpoints = {k: v for k, v in (("t", args.checkpoint_t), ("b", args.checkpoint_b)) if v}
-    print(f"{args.frames} frames of 640x480, {args.threads} CPU thread(s)\n{HEADER}", flush=True)
+    print(f"{args.frames} frames of 640x480, {args.threads} CPU thread(s), {cpu_description()}\n{HEADER}", flush=True)
     results = run(configs, args.frames, args.seed, args.threads, checkpoints)
     print("\nwith ratios to CSRT and deviations from fp32:\n" + HEADER)
     for result in results:

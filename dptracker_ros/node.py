@@ -38,6 +38,7 @@ from std_srvs.srv import Trigger
 
 from dptracker_core.assets import bundled_checkpoint
 from dptracker_core.tracker import Tracker, TrackerConfig, set_torch_threads
+from dptracker_core.tracker.paths import InferencePath
 from dptracker_interfaces.msg import Track, TrackError
 from dptracker_interfaces.srv import InitTrack
 
@@ -118,6 +119,7 @@ class TrackerNode(LifecycleNode):
         self.recorder: BagRecorder | None = None
         self.recording_error: str | None = None
         self.configure_error: str | None = None
+        self.inference_path: InferencePath | None = None    # what configure chose (backend auto)
         self.log_configure_error = True     # main() prints it instead when autostart fails
         self._active = False
         self._subscriptions_live: list = []
@@ -181,8 +183,9 @@ class TrackerNode(LifecycleNode):
         tracker = Tracker.from_checkpoint(
             checkpoint, variant=params["variant"], backend=params["backend"], device=params["device"],
             precision=params["precision"], num_threads=params["num_threads"])
-        self.get_logger().info(f"loaded {checkpoint} ({params['variant']}, {params['backend']}, "
-                               f"{params['device']}, {params['precision']})")
+        self.inference_path = tracker.path
+        self.get_logger().info(f"loaded {checkpoint} (DPTracker-{params['variant'].upper()} on {params['device']}); "
+                               f"inference path {tracker.path}: {tracker.path.reason}")
         self.track_publisher = self.create_lifecycle_publisher(Track, "~/track", TRACK_QOS)
         self.error_publisher = self.create_lifecycle_publisher(TrackError, "~/error", TRACK_QOS)
         self.debug_image_publisher = self.create_lifecycle_publisher(Image, "~/debug_image", DEBUG_IMAGE_QOS)
@@ -240,6 +243,7 @@ class TrackerNode(LifecycleNode):
         if self.tracking is not None:
             self.tracking.close()
             self.tracking = None
+        self.inference_path = None
         if self.recorder is not None:
             self.recorder.close()
             if self.recorder.error:
@@ -333,6 +337,9 @@ class TrackerNode(LifecycleNode):
         if recording_error:
             level = max(level, core.WARN)
             message += f"; not recording: {recording_error}"
+        if self.inference_path is not None:
+            values = {**values, "inference_path": str(self.inference_path),
+                      "inference_path_reason": self.inference_path.reason}
         values = {"lifecycle_state": label, **values,
                   "recording": (str(self.recorder.path) if self.recorder and not recording_error
                                 else recording_error or "off")}

@@ -15,7 +15,7 @@ from dptracker_core.tracker.registry import BACKENDS
 from .conversions import DEFAULT_MAX_PIXELS
 
 VARIANTS = ("t", "b")
-PRECISIONS = ("fp32", "fp16", "bf16")
+PRECISIONS = ("auto", "fp32", "fp16", "bf16")
 IMAGE_QOS = ("sensor_data", "reliable")
 
 
@@ -48,9 +48,10 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("checkpoint", "", "DPTracker weights (.pth); empty: the bundled model "
                   "dptracker_core/assets/dptracker_<variant>_synthetic.pth"),
     ParameterSpec("variant", "t", "network variant: t = ViT-Tiny, b = ViT-Base", choices=VARIANTS),
-    ParameterSpec("backend", "torch", "inference backend", choices=BACKENDS),
+    ParameterSpec("backend", "auto", "inference backend; auto: the fastest that passed the accuracy gate on "
+                  "this CPU (dptracker_core.tracker.paths)", choices=("auto", *BACKENDS)),
     ParameterSpec("device", "cpu", "inference device: cpu, cuda, cuda:N (torch) or an OpenVINO device name"),
-    ParameterSpec("precision", "fp32", "inference precision", choices=PRECISIONS),
+    ParameterSpec("precision", "auto", "inference precision; auto: chosen with the backend", choices=PRECISIONS),
     ParameterSpec("num_threads", 1, "inference threads; keep one core free for ROS", value_range=(1, 256)),
     ParameterSpec("score_threshold", 0.25, "state becomes LOST after lost_frames consecutive frames scoring "
                   "below this", read_only=False, value_range=(0.0, 1.0)),

@@ -50,7 +50,7 @@ def test_unwritable_bag_path_and_initialize_before_frames(tiny_checkpoint, tmp_p
     ({"score_threshold": "abc"}, "'score_threshold' to 'abc' of type 'STRING', expecting type 'DOUBLE'"),
     ({"device": "bogus"}, "device string: bogus"),
     ({"score_threshold": 0.5}, "score_threshold 0.5 must not exceed found_score_threshold 0.4"),
-    ({"backend": "tensorrt"}, "backend='tensorrt' must be one of torch, onnxruntime, openvino"),
+    ({"backend": "tensorrt"}, "backend='tensorrt' must be one of auto, torch, onnxruntime, openvino"),
 ], ids=["out-of-range", "wrong-type", "bad-device", "thresholds", "bad-choice"])
 def test_invalid_start_parameters_exit_with_one_line(parameters, reason, tiny_checkpoint, tmp_path):
     with NodeProcess(tmp_path / "node.log", checkpoint=tiny_checkpoint, **parameters) as node:

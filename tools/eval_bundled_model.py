@@ -18,6 +18,7 @@ pysot metrics); results, reports and a per-sequence table (``summary.md``) go un
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -110,6 +111,36 @@ def per_sequence_table(set_name: str, metrics: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def gate_record(paths, set_metrics: dict, deviations: dict) -> dict:
+    """The accuracy gate of each reduced-precision path: success AUC within GATE_AUC_POINTS of torch
+    fp32 on every held-out set; the mean box deviation from fp32 is reported beside it."""
+    from dptracker_core.benchmark import cpu_description
+    from dptracker_core.tracker.paths import GATE_AUC_POINTS
+
+    record = {"cpu": cpu_description(), "reference": "torch:fp32", "auc_points": GATE_AUC_POINTS, "paths": {}}
+    for path in paths:
+        per_set = {}
+        for set_name, metrics in set_metrics.items():
+            reference, reduced = metrics[gate_folder("torch:fp32")]["success"], metrics[gate_folder(path)]["success"]
+            per_set[set_name] = {"auc_fp32": round(reference, 2), "auc": round(reduced, 2),
+                                 "delta": round(reduced - reference, 2),
+                                 "mean_box_deviation_px": round(deviations[path][set_name], 3)}
+        passed = all(abs(v["delta"]) <= GATE_AUC_POINTS for v in per_set.values())
+        record["paths"][path] = {"passed": passed, "sets": per_set}
+    return record
+
+
+def gate_folder(path: str) -> str:
+    return "gate_" + path.replace(":", "_")
+
+
+def mean_box_deviation(results: Path, reference: Path, sequences) -> float:
+    from dptracker_core.eval.results import read_tracker_results
+
+    ours, fp32 = read_tracker_results(results, sequences), read_tracker_results(reference, sequences)
+    return float(np.mean([np.abs(ours[name] - fp32[name]).mean() for name in fp32]))
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--checkpoint", nargs="+", default=[str(REPO / "dptracker_core" / "assets" / "dptracker_t_bundled.pth")],
@@ -120,6 +151,9 @@ def main(argv=None) -> int:
     parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--baselines", nargs="*", choices=("csrt", "kcf", "static"), default=("csrt", "kcf", "static"))
+    parser.add_argument("--gate", nargs="*", default=(), metavar="BACKEND:PRECISION",
+                        help="also run the first checkpoint on these reduced-precision paths and on torch fp32, "
+                             "and write <checkpoint>.gate.json (what backend auto reads)")
     args = parser.parse_args(argv)
 
     from dptracker_core.eval.datasets import read_benchmark
@@ -128,7 +162,7 @@ def main(argv=None) -> int:
 
     roots = write_sets(args.work, args.image_root, args.frames)
     models = dict(item.split("=", 1) if "=" in item else (Path(item).stem, item) for item in args.checkpoint)
-    summary = []
+    summary, set_metrics, deviations = [], {}, {}
     for set_name, root in roots.items():
         sequences = read_benchmark("UAVDark135", root)
         results = args.work / "results" / set_name
@@ -137,12 +171,31 @@ def main(argv=None) -> int:
             folders.append(results / name)
             run_benchmark(sequences, CheckpointTrackerFactory(checkpoint, "t"), folders[-1], args.workers,
                           description=f"{set_name} {name}")
+        if args.gate:
+            gated_checkpoint = next(iter(models.values()))
+            for path in ("torch:fp32", *args.gate):
+                backend, precision = path.split(":")
+                folders.append(results / gate_folder(path))
+                run_benchmark(sequences, CheckpointTrackerFactory(gated_checkpoint, "t", backend, "cpu", precision),
+                              folders[-1], args.workers, description=f"{set_name} {path}")
+            for path in args.gate:
+                deviations.setdefault(path, {})[set_name] = mean_box_deviation(
+                    results / gate_folder(path), results / gate_folder("torch:fp32"), sequences)
         for kind in args.baselines:
             folders.append(results / {"csrt": "CSRT", "kcf": "KCF", "static": "StaticBox"}[kind])
             run_benchmark(sequences, BaselineFactory(kind), folders[-1], args.workers, description=f"{set_name} {kind}")
         metrics = write_report(set_name, sequences, folders, args.work / "report" / set_name)
+        set_metrics[set_name] = metrics
         print(markdown_table([metrics]), end="")
         summary.append(per_sequence_table(set_name, metrics))
+    if args.gate:
+        from dptracker_core.tracker.paths import gate_path
+
+        record = gate_record(args.gate, set_metrics, deviations)
+        target = gate_path(next(iter(models.values())))
+        target.write_text(json.dumps(record, indent=1) + "\n")
+        print(json.dumps(record, indent=1))
+        print(f"accuracy gate written to {target}")
     (args.work / "summary.md").write_text("\n".join(summary))
     print("\n".join(summary))
     print(f"per-sequence success AUC: {args.work / 'summary.md'}")

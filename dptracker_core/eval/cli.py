@@ -1,7 +1,7 @@
 """``dptracker-eval``: run a tracker over a benchmark, score results, merge tables.
 
     dptracker-eval run    --dataset UAVDark135 --root DIR --checkpoint PATH --variant t|b
-                          --backend torch --out RESULTS_DIR [--workers N] [--sequences S ...]
+                          --backend auto --out RESULTS_DIR [--workers N] [--sequences S ...]
     dptracker-eval report --dataset UAVDark135 --root DIR --results DIR [DIR ...] --out DIR
                           [--allow-missing] [--attributes FILE.json]
     dptracker-eval table  METRICS.json [METRICS.json ...] [--out table.md]
@@ -33,7 +33,8 @@ def _load_benchmark(args):
 def run_command(args, tracker_factory=None):
     """``tracker_factory`` replaces the checkpoint-built tracker (used by tests)."""
     layout, sequences = _load_benchmark(args)
-    factory = tracker_factory or CheckpointTrackerFactory(args.checkpoint, args.variant, args.backend, args.device)
+    factory = tracker_factory or CheckpointTrackerFactory(args.checkpoint, args.variant, args.backend, args.device,
+                                                                 args.precision)
     factory()  # fail here, with the checkpoint's own error, rather than in every worker
     ran = run_benchmark(sequences, factory, args.out, args.workers, description=layout.name)
     print(f"{len(ran)} sequences tracked, {len(sequences) - len(ran)} already complete; results in {args.out}")
@@ -68,7 +69,8 @@ def build_parser():
     _add_benchmark_arguments(run)
     run.add_argument("--checkpoint", required=True)
     run.add_argument("--variant", required=True, choices=("t", "b"))
-    run.add_argument("--backend", default="torch")
+    run.add_argument("--backend", default="auto", help="torch, onnxruntime, openvino or auto (tracker.paths)")
+    run.add_argument("--precision", default="auto", help="fp32, bf16, fp16 or auto")
     run.add_argument("--device", default="cpu")
     run.add_argument("--out", required=True, type=Path, help="results folder; its name is the tracker's name")
     run.add_argument("--workers", type=int, default=1)

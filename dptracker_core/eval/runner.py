@@ -29,14 +29,15 @@ class CheckpointTrackerFactory:
 
     checkpoint: str
     variant: str
-    backend: str = "torch"
+    backend: str = "auto"
     device: str = "cpu"
+    precision: str = "auto"
 
     def __call__(self):
         from dptracker_core.tracker import Tracker
 
         return Tracker.from_checkpoint(self.checkpoint, variant=self.variant, backend=self.backend,
-                                       device=self.device)
+                                       device=self.device, precision=self.precision)
 
 
 def track_sequence(tracker, sequence):

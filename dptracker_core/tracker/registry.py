@@ -16,9 +16,26 @@ def cache_root() -> pathlib.Path:
     return pathlib.Path(os.environ.get("DPTRACKER_CACHE", default))
 
 
+def _export_code_versions() -> bytes:
+    """The source of everything an export depends on, and the versions of torch and the runtimes."""
+    from importlib import metadata
+
+    package = pathlib.Path(__file__).resolve().parent.parent
+    sources = sorted([*(package / "model").glob("*.py"), *(package / "export").glob("*.py")])
+    versions = []
+    for name in ("torch", "onnx", "onnxruntime", "openvino"):
+        try:
+            versions.append(f"{name}={metadata.version(name)}")
+        except metadata.PackageNotFoundError:
+            versions.append(f"{name}=none")
+    return b"".join(p.read_bytes() for p in sources) + ";".join(versions).encode()
+
+
 def weights_fingerprint(model: DPTracker) -> str:
-    """Identifies the configuration and weights, so an export is reused only for the same network."""
+    """Identifies the configuration, weights, export code and library versions, so an export is
+    reused only for the same network built by the same code with the same runtimes."""
     digest = hashlib.sha256(repr(model.config).encode())
+    digest.update(_export_code_versions())
     for key, tensor in model.state_dict().items():
         digest.update(key.encode())
         digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())

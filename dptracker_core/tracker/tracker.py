@@ -22,6 +22,7 @@ from ..model import DPTracker, build_model, load_checkpoint
 from ..model.config import PATCH_SIZE, SEARCH_FACTOR, SEARCH_SIZE, TEMPLATE_FACTOR, TEMPLATE_SIZE
 from .backends import InferenceBackend, TorchBackend
 from .crop import normalize, sample_target
+from .paths import InferencePath, choose_path
 from .postprocess import clip_box, hann_window, map_box_back
 from .registry import create_backend
 
@@ -118,6 +119,7 @@ class Tracker:
         self.config = config
         self.color = _check_color(color)
         self.window = hann_window(config.search_size // PATCH_SIZE)
+        self.path = InferencePath(self.backend.name, getattr(self.backend, "precision", "fp32"), "as constructed")
         self._template = None
         self._ce_mask = None
         self._image_shape = None
@@ -126,18 +128,23 @@ class Tracker:
         self._low_frames = 0
 
     @classmethod
-    def from_checkpoint(cls, path: str | os.PathLike, variant: str = "t", backend: str = "torch",
-                        device: str = "cpu", precision: str = "fp32", num_threads: int | None = 1,
+    def from_checkpoint(cls, path: str | os.PathLike, variant: str = "t", backend: str = "auto",
+                        device: str = "cpu", precision: str = "auto", num_threads: int | None = 1,
                         **kwargs) -> Tracker:
         """Build the network, load ``path`` and wrap it in the named backend.
 
+        ``auto`` backend/precision: the fastest path that passed the accuracy gate for these
+        weights on this CPU (``tracker.paths``); the choice and its reason are ``tracker.path``.
         ``num_threads`` is the onnxruntime / OpenVINO session's thread count; the torch backend
         runs on torch's process-wide setting, which this leaves alone (see ``set_torch_threads``).
         """
         model = build_model(variant, mine=False)
         load_checkpoint(model, path)
-        return cls(backend=create_backend(backend, model, device=device, precision=precision,
-                                          num_threads=num_threads), **kwargs)
+        chosen = choose_path(path, backend, precision, device)
+        tracker = cls(backend=create_backend(chosen.backend, model, device=device, precision=chosen.precision,
+                                             num_threads=num_threads), **kwargs)
+        tracker.path = chosen
+        return tracker
 
     def _check_image(self, image: np.ndarray, color: str) -> None:
         if not isinstance(image, np.ndarray) or image.dtype != np.uint8:
