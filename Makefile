@@ -2,6 +2,7 @@
 #   make setup   create/refresh .venv (idempotent; seconds when nothing changed)
 #   make test    setup, then pytest inside a private network namespace
 #   make demo    setup, then the night-flight demo through ROS 2 (VIDEO=clip BOX=x,y,w,h for your own)
+#                CONSOLE=1 also starts the web console on 127.0.0.1:$(CONSOLE_PORT) and prints its URL
 # PYTEST_ARGS is passed to pytest, e.g.  make test PYTEST_ARGS="-k dds -x"
 
 PYTHON ?= python3.11
@@ -10,6 +11,8 @@ PYTEST_ARGS ?=
 
 VIDEO ?=
 BOX ?=
+CONSOLE ?=
+CONSOLE_PORT ?= 8642
 
 .PHONY: setup test demo check-prereqs clean
 
@@ -23,7 +26,8 @@ test: setup
 	tools/netns_run.sh $(VENV)/bin/python -m pytest test -q $(PYTEST_ARGS)
 
 demo: setup
-	tools/netns_run.sh $(VENV)/bin/dptracker-demo $(if $(VIDEO),--video "$(VIDEO)" --box "$(BOX)")
+	$(if $(CONSOLE),$(PYTHON) tools/hold_port.py 127.0.0.1:$(CONSOLE_PORT) 3 --) tools/netns_run.sh \
+	    $(VENV)/bin/dptracker-demo $(if $(VIDEO),--video "$(VIDEO)" --box "$(BOX)") $(if $(CONSOLE),--console --console-fd 3)
 
 clean:
 	rm -rf build install log

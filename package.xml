@@ -18,8 +18,10 @@
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-torch</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-aiohttp</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-selenium</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -34,6 +34,7 @@ CONSOLE_SCRIPTS = [
     'dptracker-play = dptracker_ros.play:main',
     'dptracker-bag-report = dptracker_ros.bag_report:main',
     'dptracker-demo = dptracker_ros.demo:main',
+    'dptracker-console = dptracker_ros.console.main:main',
     'dptracker-bench = dptracker_core.benchmark:main',
     'dptracker-export = dptracker_core.export.cli:main',
     'dptracker-params = dptracker_core.model.factory:main',
@@ -50,8 +51,8 @@ setup(
     python_requires='>=3.10',
     packages=find_packages(
         include=['dptracker_core', 'dptracker_core.*', 'dptracker_ros', 'dptracker_ros.*']),
-    # Bundled model weights (dptracker_core/assets/*.pth) ship inside the package.
-    package_data={'dptracker_core': ['assets/*.pth']},
+    # Bundled model weights (dptracker_core/assets/*.pth) and the console's page ship inside the packages.
+    package_data={'dptracker_core': ['assets/*.pth'], 'dptracker_ros': ['console/static/*']},
     data_files=_data_files(),
     install_requires=['setuptools'],
     zip_safe=True,

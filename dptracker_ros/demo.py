@@ -14,8 +14,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import secrets
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -37,6 +39,7 @@ from dptracker_core.model import CheckpointError, build_model, load_checkpoint
 from dptracker_interfaces.msg import Track
 
 from . import bag_report
+from .console.main import DEFAULT_PORT as DEFAULT_CONSOLE_PORT, console_url
 from .conversions import stamp_to_ns
 from .play import read_frames
 
@@ -129,18 +132,32 @@ def _executable(name: str) -> str:
     return str(Path(sys.executable).with_name(name))
 
 
+def start_console(port: int, listen_fd: int | None) -> subprocess.Popen:
+    """dptracker-console for the demo's node, on ``port`` or on the inherited socket ``listen_fd``."""
+    token = secrets.token_urlsafe(24)   # chosen here, so that the demo can print the URL itself
+    command, host, pass_fds = [_executable("dptracker-console"), "--port", str(port)], "127.0.0.1", ()
+    if listen_fd is not None:
+        with socket.socket(fileno=os.dup(listen_fd)) as listening:
+            host, port = listening.getsockname()[:2]
+        command, pass_fds = command[:1] + ["--listen-fd", str(listen_fd)], (listen_fd,)
+    console = subprocess.Popen(command, pass_fds=pass_fds, env=dict(os.environ, DPTRACKER_CONSOLE_TOKEN=token))
+    print(f"demo: console: open {console_url(host, port, token)}", flush=True)
+    return console
+
+
 def run_mission(source: Path, ground_truth: Path | None, box: str | None, checkpoint: Path, out: Path,
-                rate: float) -> tuple[Monitor, Path]:
-    """Node + player + monitor; returns what the monitor saw and the bag."""
+                rate: float, console_port: int | None = None, console_fd: int | None = None) -> tuple[Monitor, Path]:
+    """Node + player + monitor (+ the console); returns what the monitor saw and the bag."""
     bag = out / "bag"
     node = subprocess.Popen([_executable("dptracker-node"), "--ros-args", "-p", f"checkpoint:={checkpoint}",
                              "-p", f"bag_path:={bag}", "-p", "image_qos:=reliable"])
+    console = start_console(console_port, console_fd) if console_port is not None else None
     monitor = Monitor()
     monitor.start("image")
     try:
-        # Two image subscribers, the node and this monitor, so that the monitor sees every frame.
+        # Image subscribers: the node and this monitor, so that the monitor sees every frame (and the console).
         play_command = [_executable("dptracker-play"), str(source), "--rate", str(rate), "--qos", "reliable",
-                        "--wait", "60", "--subscribers", "2"]
+                        "--wait", "60", "--subscribers", str(2 if console is None else 3)]
         play_command += ["--ground-truth", str(ground_truth), "--init"] if ground_truth else ["--init-box", box]
         print(f"demo: node started, playing {source} at {rate:g} Hz", flush=True)
         player = subprocess.Popen(play_command)
@@ -163,9 +180,10 @@ def run_mission(source: Path, ground_truth: Path | None, box: str | None, checkp
             monitor.spin(0.2)
         monitor.spin(1.2)   # one more diagnostics message, with the last frames in it
     finally:
-        if node.poll() is None:
-            node.send_signal(signal.SIGINT)
-            node.wait(timeout=30)
+        for process in (node, console):
+            if process is not None and process.poll() is None:
+                process.send_signal(signal.SIGINT)
+                process.wait(timeout=30)
         monitor.stop()
     return monitor, bag
 
@@ -238,6 +256,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=DEMO_SEED)
     parser.add_argument("--rate", type=float, default=RATE_HZ)
     parser.add_argument("--out", type=Path, default=Path("demo_output"))
+    parser.add_argument("--console", action="store_true", help="also start dptracker-console and print its URL")
+    parser.add_argument("--console-port", type=int, default=DEFAULT_CONSOLE_PORT)
+    parser.add_argument("--console-fd", type=int, help="serve the console on this inherited listening socket "
+                        "(make demo CONSOLE=1: one bound outside the private network namespace, for your browser)")
     args = parser.parse_args(argv)
     if bool(args.video) != bool(args.box):
         parser.error("--video and --box go together")
@@ -256,7 +278,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"demo: rendering a {args.frames}-frame synthetic night flight (seed {args.seed})", flush=True)
             source = write_synthetic_clip(args.out / "clip", args.frames, args.seed)
             ground_truth = source / GROUND_TRUTH_FILE
-        monitor, bag = run_mission(source, ground_truth, args.box, args.checkpoint, args.out, args.rate)
+        monitor, bag = run_mission(source, ground_truth, args.box, args.checkpoint, args.out, args.rate,
+                                   args.console_port if args.console else None, args.console_fd)
         if bag_report.main([str(bag), "--out", str(args.out / "report")]) != 0:
             raise DemoError(f"the bag report of {bag} failed")
         truth = np.loadtxt(ground_truth, delimiter=",", ndmin=2) if ground_truth else None

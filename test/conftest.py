@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from test_node_helpers import tiny_checkpoint  # noqa: F401  (fixture: random T weights as a real checkpoint)
+
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
 

@@ -11,10 +11,12 @@ def launch_tree(repo_root):
     return ast.parse((repo_root / "launch" / "dptracker.launch.py").read_text())
 
 
-def node_call(tree):
-    calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", None) == "Node"]
-    assert len(calls) == 1
-    return {k.arg: k.value for k in calls[0].keywords}
+def node_call(tree, name="dptracker"):
+    calls = [{k.arg: k.value for k in n.keywords} for n in ast.walk(tree)
+             if isinstance(n, ast.Call) and getattr(n.func, "id", None) == "Node"]
+    named = [keywords for keywords in calls if ast.literal_eval(keywords["name"]) == name]
+    assert len(named) == 1
+    return named[0]
 
 
 def test_launch_sets_only_declared_parameters(repo_root):
@@ -34,6 +36,18 @@ def test_launch_names_the_node_and_an_installed_executable(repo_root):
     assert (ast.literal_eval(keywords["executable"]), "dptracker_ros.node") in scripts
     remapped = {ast.literal_eval(pair.elts[0]) for pair in keywords["remappings"].elts}
     assert remapped == {"image", "image/compressed"}
+
+
+def test_launch_starts_the_console_only_on_request(repo_root):
+    tree = launch_tree(repo_root)
+    keywords = node_call(tree, "dptracker_console")
+    scripts = re.findall(r"'([\w-]+) = ([\w.]+):main'", (repo_root / "setup.py").read_text())
+    assert (ast.literal_eval(keywords["executable"]), "dptracker_ros.console.main") in scripts
+    condition = keywords["condition"]
+    assert condition.func.id == "IfCondition" and ast.literal_eval(condition.args[0].args[0]) == "console"
+    declared = [n for n in ast.walk(tree) if isinstance(n, ast.Call)
+                and getattr(n.func, "id", None) == "DeclareLaunchArgument" and ast.literal_eval(n.args[0]) == "console"]
+    assert [ast.literal_eval(k.value) for k in declared[0].keywords if k.arg == "default_value"] == ["false"]
 
 
 def test_launch_defines_generate_launch_description(repo_root):

@@ -1,0 +1,225 @@
+"""The console's web side: an aiohttp server for the page, one WebSocket per browser.
+
+Every HTTP request, the WebSocket handshake included, must carry the token (``?token=`` or an
+``Authorization: token ...`` header), compared in constant time. On a loopback bind the Host header
+must name a loopback address too, and a browser's WebSocket must come from the page's own origin:
+with the token turned off, that is what keeps other web sites (DNS rebinding, cross-site
+WebSockets) away from the tracker.
+
+Steering: the last command wins. Every browser may initialise or stop; each command and its answer
+go to every browser, so all watchers see who did what. Frames: the newest image, JPEG-encoded at up
+to ``max_fps``, offered to each browser, which keeps only the newest one it has not sent yet, so a
+slow browser skips frames and slows nobody else.
+"""
+from __future__ import annotations
+
+import asyncio
+import collections
+import hmac
+import importlib.resources
+import itertools
+import json
+import time
+from urllib.parse import quote
+
+from aiohttp import WSMsgType, web
+
+from ..conversions import ImageConversionError, stamp_to_ns
+from .bridge import ConsoleBridge, ServiceUnavailable
+from .protocol import CommandError, FrameInfo, InitCommand, encode_frame, is_loopback, parse_command
+
+MAX_MESSAGE_BYTES = 64 * 1024        # a command is a few hundred bytes
+SHOWN_FRAMES = 300                   # frames a drag may refer to (20 s at 15 fps)
+REPLAYED_EVENTS = 300                # recent tracks and errors a new browser gets, to fill its plot
+QUEUED_EVENTS = 1000                 # per browser; a browser that falls this far behind loses the oldest
+IMAGE_ERROR_REPEAT_S = 5.0
+STATIC_FILES = {"console.js": "text/javascript", "console.css": "text/css"}
+TOKEN_PLACEHOLDER = "__TOKEN__"
+POLICY = "last command wins: every browser may steer; all see each command"
+NO_CACHE = {"Cache-Control": "no-store"}
+
+
+class Viewer:
+    """One browser: its socket and what is waiting to be sent to it."""
+
+    def __init__(self, number: int, socket: web.WebSocketResponse):
+        self.number, self.socket = number, socket
+        self._events: collections.deque[str] = collections.deque(maxlen=QUEUED_EVENTS)
+        self._frame: bytes | None = None
+        self._wake = asyncio.Event()
+
+    def send(self, text: str) -> None:
+        self._events.append(text)
+        self._wake.set()
+
+    def offer_frame(self, packet: bytes) -> None:
+        self._frame = packet
+        self._wake.set()
+
+    async def pump(self) -> None:
+        while not self.socket.closed:
+            await self._wake.wait()
+            self._wake.clear()
+            while self._events:
+                await self.socket.send_str(self._events.popleft())
+            if self._frame is not None:
+                packet, self._frame = self._frame, None
+                await self.socket.send_bytes(packet)
+
+
+class ConsoleServer:
+    def __init__(self, token: str | None, loopback: bool, max_fps: float, jpeg_quality: int):
+        self.token, self.loopback = token, loopback
+        self.period_s, self.jpeg_quality = 1.0 / max_fps, jpeg_quality
+        self.bridge: ConsoleBridge | None = None
+        self.viewers: set[Viewer] = set()
+        self._numbers = itertools.count(1)
+        self._shown: collections.OrderedDict[int, FrameInfo] = collections.OrderedDict()
+        self._latest: dict[str, str] = {}          # newest status / config / diagnostics, for new browsers
+        self._recent: collections.deque[str] = collections.deque(maxlen=REPLAYED_EVENTS)
+        self._image_ready = asyncio.Event()
+        self._image_error: tuple[str, float] = ("", 0.0)     # the last one reported, and when
+        files = importlib.resources.files(__package__) / "static"
+        self._index = (files / "index.html").read_text()
+        self._static = {name: (files / name).read_bytes() for name in STATIC_FILES}
+
+    def attach(self, bridge: ConsoleBridge) -> None:
+        self.bridge = bridge
+
+    def application(self) -> web.Application:
+        app = web.Application(middlewares=[self._check_access], client_max_size=MAX_MESSAGE_BYTES)
+        app.router.add_get("/", self._page)
+        app.router.add_get("/ws", self._websocket)
+        for name in STATIC_FILES:
+            app.router.add_get(f"/{name}", self._static_file)
+        app.cleanup_ctx.append(self._frame_streaming)
+        return app
+
+    # thread-safe entry points for the bridge (they run on the loop) -------------------
+
+    def publish(self, event: dict) -> None:
+        text = json.dumps(event)
+        if event["type"] in ("track", "error"):
+            self._recent.append(text)
+        elif event["type"] in ("status", "config", "diagnostics"):
+            self._latest[event["type"]] = text
+        for viewer in self.viewers:
+            viewer.send(text)
+
+    def image_arrived(self) -> None:
+        self._image_ready.set()
+
+    # access -----------------------------------------------------------------------
+
+    def _given_token(self, request: web.Request) -> str:
+        header = request.headers.get("Authorization", "")
+        if header.lower().startswith("token "):
+            return header[len("token "):].strip()
+        return request.query.get("token", "")
+
+    @web.middleware
+    async def _check_access(self, request: web.Request, handler):
+        if self.loopback and not is_loopback(request.url.host or ""):
+            return web.Response(status=403, text=f"host {request.host!r} refused: this console serves "
+                                                 "loopback addresses only", headers=NO_CACHE)
+        if self.token is not None and not hmac.compare_digest(self._given_token(request).encode(),
+                                                              self.token.encode()):
+            return web.Response(status=403, text="missing or wrong token: open the URL with ?token=... that "
+                                                 "dptracker-console printed in its log", headers=NO_CACHE)
+        return await handler(request)
+
+    async def _page(self, request: web.Request) -> web.Response:
+        page = self._index.replace(TOKEN_PLACEHOLDER, quote(self.token or "", safe=""))
+        return web.Response(text=page, content_type="text/html", headers=NO_CACHE)
+
+    async def _static_file(self, request: web.Request) -> web.Response:
+        name = request.path.lstrip("/")
+        return web.Response(body=self._static[name], content_type=STATIC_FILES[name], headers=NO_CACHE)
+
+    # browsers -----------------------------------------------------------------------
+
+    async def _websocket(self, request: web.Request) -> web.WebSocketResponse:
+        origin = request.headers.get("Origin")
+        if origin is not None and origin != f"{request.scheme}://{request.host}":
+            raise web.HTTPForbidden(text=f"WebSocket from origin {origin!r} refused: open the console's own page")
+        socket = web.WebSocketResponse(heartbeat=10.0, max_msg_size=MAX_MESSAGE_BYTES)
+        await socket.prepare(request)
+        viewer = Viewer(next(self._numbers), socket)
+        viewer.send(json.dumps({"type": "hello", "viewer": viewer.number, "node": self.bridge.target,
+                                "policy": POLICY}))
+        for text in itertools.chain(self._latest.values(), self._recent):
+            viewer.send(text)
+        self.viewers.add(viewer)
+        pump = asyncio.create_task(viewer.pump())
+        commands = set()
+        try:
+            async for message in socket:
+                if message.type == WSMsgType.TEXT:
+                    task = asyncio.create_task(self._command(viewer, message.data))
+                    commands.add(task)
+                    task.add_done_callback(commands.discard)
+                elif message.type == WSMsgType.BINARY:
+                    self._refuse(viewer, "binary messages are not accepted: commands are JSON text")
+        finally:
+            self.viewers.discard(viewer)
+            pump.cancel()
+        return socket
+
+    def _refuse(self, viewer: Viewer, reason: str) -> None:
+        viewer.send(json.dumps({"type": "refused", "reason": reason}))
+
+    async def _command(self, viewer: Viewer, text: str) -> None:
+        """Runs one command; the answer goes to every browser (last command wins)."""
+        try:
+            command = parse_command(text, self._shown)
+        except CommandError as error:
+            self._refuse(viewer, str(error))
+            return
+        name = "init" if isinstance(command, InitCommand) else "stop"
+        try:
+            if isinstance(command, InitCommand):
+                response = await self.bridge.initialize(command.stamp_ns, command.frame.frame_id, command.box)
+                result = {"ok": response.success, "message": response.message, "track_id": response.track_id,
+                          "box": command.box}
+            else:
+                response = await self.bridge.stop()
+                result = {"ok": response.success, "message": response.message}
+        except ServiceUnavailable as error:
+            result = {"ok": False, "message": str(error)}
+        self.publish({"type": "result", "command": name, "viewer": viewer.number, **result})
+
+    # frames -------------------------------------------------------------------------
+
+    async def _frame_streaming(self, app: web.Application):
+        task = asyncio.create_task(self._stream_frames())
+        yield
+        task.cancel()
+
+    async def _stream_frames(self) -> None:
+        loop = asyncio.get_running_loop()
+        while True:
+            await self._image_ready.wait()
+            self._image_ready.clear()
+            msg = self.bridge.take_image()
+            if msg is None or not self.viewers:
+                continue
+            started = loop.time()
+            try:
+                packet, info = await loop.run_in_executor(None, encode_frame, msg, self.jpeg_quality)
+            except ImageConversionError as error:
+                self._report_image_error(str(error))
+                continue
+            stamp_ns = stamp_to_ns(msg.header.stamp)
+            self._shown[stamp_ns] = info
+            self._shown.move_to_end(stamp_ns)
+            while len(self._shown) > SHOWN_FRAMES:
+                self._shown.popitem(last=False)
+            for viewer in self.viewers:
+                viewer.offer_frame(packet)
+            await asyncio.sleep(max(0.0, self.period_s - (loop.time() - started)))
+
+    def _report_image_error(self, message: str) -> None:
+        now = time.monotonic()
+        if message != self._image_error[0] or now - self._image_error[1] >= IMAGE_ERROR_REPEAT_S:
+            self._image_error = (message, now)
+            self.publish({"type": "image_error", "message": message})

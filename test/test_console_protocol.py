@@ -1,0 +1,95 @@
+"""dptracker-console's pure parts: the page's commands, the frame messages, the access policy."""
+import argparse
+import json
+
+import cv2
+import numpy as np
+import pytest
+from sensor_msgs.msg import Image
+
+from dptracker_ros.console.main import StartupError, access_token, console_url
+from dptracker_ros.console.protocol import (CommandError, FrameInfo, InitCommand, StopCommand, decode_frame,
+                                            encode_frame, is_loopback, parse_command)
+from dptracker_ros.conversions import ImageConversionError
+
+SHOWN = {1_700_000_000_000_000_123: FrameInfo(640, 480, "cam")}
+STAMP = {"sec": 1_700_000_000, "nanosec": 123}
+
+
+def init(box, stamp=STAMP):
+    return json.dumps({"type": "init", "stamp": stamp, "box": box})
+
+
+def test_init_and_stop_commands():
+    command = parse_command(init([10, 20.5, 100, 50]), SHOWN)
+    assert command == InitCommand(1_700_000_000_000_000_123, SHOWN[1_700_000_000_000_000_123], (10.0, 20.5, 100.0, 50.0))
+    assert parse_command(init([0, 0, 640, 480]), SHOWN).box == (0.0, 0.0, 640.0, 480.0)   # the whole image
+    assert parse_command('{"type": "stop"}', SHOWN) == StopCommand()
+
+
+@pytest.mark.parametrize("text, reason", [
+    ("{not json", "malformed message (not JSON"),
+    ("[1, 2]", 'expected an object with a "type"'),
+    ('{"type": "fly"}', "unknown command type 'fly'"),
+    ('{"type": "init", "box": [1, 2, 3, 4]}', 'init needs "stamp"'),
+    (init([1, 2, 3, 4], {"sec": -1, "nanosec": 0}), "stamp.sec must be an integer"),
+    (init([1, 2, 3, 4], {"sec": 1, "nanosec": 1e9}), "stamp.nanosec must be an integer"),
+    (init([1, 2, 3, 4], {"sec": True, "nanosec": 0}), "stamp.sec must be an integer"),
+    (init([1, 2, 3]), "four finite numbers"),
+    (init([1, 2, "3", 4]), "four finite numbers"),
+    ('{"type": "init", "stamp": {"sec": 1700000000, "nanosec": 123}, "box": [1, 2, NaN, 4]}', "four finite numbers"),
+    (init([1, 2, 3, 4], {"sec": 5, "nanosec": 0}), "frame 5.000000000 was not shown by this console"),
+    (init([10, 10, 0.5, 40]), "too small"),
+    (init([600, 400, 100, 50]), "outside the 640x480 image"),
+    (init([-1, 10, 50, 50]), "outside the 640x480 image"),
+], ids=["not-json", "not-object", "unknown-type", "no-stamp", "negative-sec", "float-nanosec", "bool-sec",
+        "three-numbers", "string", "nan", "unknown-frame", "tiny", "outside", "negative-x"])
+def test_bad_commands_are_refused_with_the_reason(text, reason):
+    with pytest.raises(CommandError) as refused:
+        parse_command(text, SHOWN)
+    assert reason in str(refused.value)
+
+
+@pytest.mark.parametrize("encoding", ["rgb8", "bgr8", "mono8"])
+def test_frame_message_carries_stamp_size_and_the_image(encoding):
+    rng = np.random.default_rng(0)
+    bgr = cv2.GaussianBlur(rng.integers(0, 255, (48, 64, 3), dtype=np.uint8), (9, 9), 3)
+    image = np.ascontiguousarray({"bgr8": bgr, "rgb8": bgr[..., ::-1], "mono8": bgr[..., 0]}[encoding])
+    msg = Image(height=48, width=64, encoding=encoding, step=image.strides[0], data=image.tobytes())
+    msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id = 12, 345, "cam"
+    packet, info = encode_frame(msg, jpeg_quality=95)
+    header, jpeg = decode_frame(packet)
+    assert header == {"stamp": {"sec": 12, "nanosec": 345}, "width": 64, "height": 48, "frame_id": "cam"}
+    assert info == FrameInfo(64, 48, "cam")
+    decoded = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+    expected = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR) if encoding == "mono8" else bgr
+    assert np.abs(decoded.astype(int) - expected).mean() < 4
+
+
+def test_unsupported_image_is_a_conversion_error():
+    msg = Image(height=2, width=2, encoding="32FC1", step=8, data=bytes(16))
+    with pytest.raises(ImageConversionError, match="unsupported encoding"):
+        encode_frame(msg, 80)
+
+
+@pytest.mark.parametrize("host, loopback", [("127.0.0.1", True), ("127.4.5.6", True), ("::1", True),
+                                            ("[::1]", True), ("localhost", True), ("0.0.0.0", False),
+                                            ("::", False), ("192.168.1.5", False), ("example.com", False)])
+def test_is_loopback(host, loopback):
+    assert is_loopback(host) is loopback
+
+
+def test_token_policy():
+    no_token = argparse.Namespace(no_token=True)
+    with_token = argparse.Namespace(no_token=False)
+    with pytest.raises(StartupError, match="refusing to serve 0.0.0.0 without a token"):
+        access_token(no_token, "0.0.0.0", {})
+    assert access_token(no_token, "127.0.0.1", {}) is None
+    assert access_token(with_token, "0.0.0.0", {"DPTRACKER_CONSOLE_TOKEN": "set-by-me"}) == "set-by-me"
+    first, second = access_token(with_token, "127.0.0.1", {}), access_token(with_token, "127.0.0.1", {})
+    assert first != second and len(first) >= 32
+
+
+def test_console_url():
+    assert console_url("127.0.0.1", 8642, "a b/c") == "http://127.0.0.1:8642/?token=a%20b%2Fc"
+    assert console_url("::1", 80, None) == "http://[::1]:80/"
