@@ -132,26 +132,22 @@ def _executable(name: str) -> str:
     return str(Path(sys.executable).with_name(name))
 
 
-def start_console(port: int, listen_fd: int | None) -> subprocess.Popen:
-    """dptracker-console for the demo's node, on ``port`` or on the inherited socket ``listen_fd``."""
+def start_console(listening: socket.socket) -> subprocess.Popen:
+    """dptracker-console for the demo's node, serving on ``listening`` (bound already: the URL works at once)."""
     token = secrets.token_urlsafe(24)   # chosen here, so that the demo can print the URL itself
-    command, host, pass_fds = [_executable("dptracker-console"), "--port", str(port)], "127.0.0.1", ()
-    if listen_fd is not None:
-        with socket.socket(fileno=os.dup(listen_fd)) as listening:
-            host, port = listening.getsockname()[:2]
-        command, pass_fds = command[:1] + ["--listen-fd", str(listen_fd)], (listen_fd,)
-    console = subprocess.Popen(command, pass_fds=pass_fds, env=dict(os.environ, DPTRACKER_CONSOLE_TOKEN=token))
-    print(f"demo: console: open {console_url(host, port, token)}", flush=True)
+    console = subprocess.Popen([_executable("dptracker-console"), "--listen-fd", str(listening.fileno())],
+                               pass_fds=(listening.fileno(),), env=dict(os.environ, DPTRACKER_CONSOLE_TOKEN=token))
+    print(f"demo: console: open {console_url(*listening.getsockname()[:2], token)}", flush=True)
     return console
 
 
 def run_mission(source: Path, ground_truth: Path | None, box: str | None, checkpoint: Path, out: Path,
-                rate: float, console_port: int | None = None, console_fd: int | None = None) -> tuple[Monitor, Path]:
+                rate: float, console_socket: socket.socket | None = None) -> tuple[Monitor, Path]:
     """Node + player + monitor (+ the console); returns what the monitor saw and the bag."""
     bag = out / "bag"
     node = subprocess.Popen([_executable("dptracker-node"), "--ros-args", "-p", f"checkpoint:={checkpoint}",
                              "-p", f"bag_path:={bag}", "-p", "image_qos:=reliable"])
-    console = start_console(console_port, console_fd) if console_port is not None else None
+    console = start_console(console_socket) if console_socket is not None else None
     monitor = Monitor()
     monitor.start("image")
     try:
@@ -257,7 +253,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rate", type=float, default=RATE_HZ)
     parser.add_argument("--out", type=Path, default=Path("demo_output"))
     parser.add_argument("--console", action="store_true", help="also start dptracker-console and print its URL")
-    parser.add_argument("--console-port", type=int, default=DEFAULT_CONSOLE_PORT)
+    parser.add_argument("--console-port", type=int, default=DEFAULT_CONSOLE_PORT,
+                        help="its port on 127.0.0.1 of the demo's own network namespace (without --console-fd)")
     parser.add_argument("--console-fd", type=int, help="serve the console on this inherited listening socket "
                         "(make demo CONSOLE=1: one bound outside the private network namespace, for your browser)")
     args = parser.parse_args(argv)
@@ -278,8 +275,12 @@ def main(argv: list[str] | None = None) -> int:
             print(f"demo: rendering a {args.frames}-frame synthetic night flight (seed {args.seed})", flush=True)
             source = write_synthetic_clip(args.out / "clip", args.frames, args.seed)
             ground_truth = source / GROUND_TRUTH_FILE
+        console_socket = None
+        if args.console:
+            console_socket = (socket.socket(fileno=args.console_fd) if args.console_fd is not None
+                              else socket.create_server(("127.0.0.1", args.console_port)))
         monitor, bag = run_mission(source, ground_truth, args.box, args.checkpoint, args.out, args.rate,
-                                   args.console_port if args.console else None, args.console_fd)
+                                   console_socket)
         if bag_report.main([str(bag), "--out", str(args.out / "report")]) != 0:
             raise DemoError(f"the bag report of {bag} failed")
         truth = np.loadtxt(ground_truth, delimiter=",", ndmin=2) if ground_truth else None

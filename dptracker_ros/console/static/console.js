@@ -15,6 +15,9 @@
   const LABELS = {
     state: "state", track_id: "track id", fps: "processed fps", latency_median_ms: "latency median (ms)",
     latency_p95_ms: "latency p95 (ms)", inference_median_ms: "inference median (ms)",
+    queue_wait_median_ms: "queue wait median (ms)", ros_overhead_median_ms: "ROS share median (ms)",
+    ros_overhead_p95_ms: "ROS share p95 (ms)", frames_with_ground_truth: "frames with ground truth",
+    bag_messages_written: "bag messages written", bag_messages_dropped: "bag messages dropped",
     frames_received: "frames received", frames_processed: "frames processed", frames_dropped: "frames dropped",
     frames_rejected: "frames rejected", score: "score", cle_mean_px: "CLE mean (px)",
     success_rate: "success rate", recording: "recording (bag)", last_input_error: "last input error",
@@ -287,25 +290,28 @@
     const series = page.series, threshold = page.cleThreshold;
     const cles = series.map((p) => p.cle).filter((c) => c !== null);
     const cleMax = Math.max(2 * threshold, ...cles.map((c) => 1.1 * c));
-    const x = (i) => left + (series.length > 1 ? i / (PLOT_FRAMES - 1) : 0) * plotWidth;
+    const span = clamp(series.length, 60, PLOT_FRAMES);   // frames across the plot: it fills as the track goes on
+    const x = (i) => left + (i / (span - 1)) * plotWidth;
     const yScore = (s) => top + (1 - s) * plotHeight;
     const yCle = (c) => top + (1 - Math.min(c, cleMax) / cleMax) * plotHeight;
 
     series.forEach((p, i) => {    // frames within the threshold shaded
       if (p.cle !== null && p.cle <= threshold) {
         context.fillStyle = "#2fbf4f22";
-        context.fillRect(x(i) - plotWidth / PLOT_FRAMES / 2, top, plotWidth / PLOT_FRAMES + 1, plotHeight);
+        context.fillRect(x(i) - plotWidth / span / 2, top, plotWidth / span + 1, plotHeight);
       }
     });
     context.strokeStyle = "#2a333b";
     context.setLineDash([]);
     context.strokeRect(left, top, plotWidth, plotHeight);
+    context.fillStyle = "#4da3ff";            // score axis, left
+    context.textAlign = "right";
+    for (const tick of [0, 0.5, 1]) context.fillText(tick.toFixed(1), left - 4, yScore(tick) + 4);
+    context.fillStyle = "#ffd166";            // CLE axis, right
+    context.textAlign = "left";
+    context.fillText(`${Math.round(cleMax)} px`, width - right + 4, top + 8);
+    context.fillText("0 px", width - right + 4, top + plotHeight);
     context.fillStyle = "#8a96a0";
-    context.fillText("score", 4, top + 8);
-    context.fillText("1", left - 12, top + 8);
-    context.fillText("0", left - 12, top + plotHeight);
-    context.fillText("CLE px", width - right + 4, top + 8);
-    context.fillText(`${Math.round(cleMax)}`, width - right + 4, top + 20);
     context.fillText(`track ${page.seriesTrack || "-"}, last ${series.length} frames`, left, height - 6);
 
     context.strokeStyle = "#e5484d";
