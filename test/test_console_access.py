@@ -150,7 +150,7 @@ def test_loopback_may_turn_the_token_off(tmp_path):
         url = process.wait_url()
         assert "token" not in url
         assert asyncio.run(http_status(url))[0] == 200
-        process.stop()
+        assert process.stop() == 0     # SIGINT: a clean exit
 
 
 def test_console_serves_on_a_socket_bound_by_hold_port(repo_root, tmp_path):

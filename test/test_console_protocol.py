@@ -9,7 +9,8 @@ from sensor_msgs.msg import Image
 
 from dptracker_ros.console.main import StartupError, access_token, console_url
 from dptracker_ros.console.protocol import (CommandError, FrameInfo, InitCommand, StopCommand, decode_frame,
-                                            encode_frame, is_loopback, parse_command)
+                                            encode_frame, finite_or_none, is_loopback,
+                                            parse_command)
 from dptracker_ros.conversions import ImageConversionError
 
 SHOWN = {1_700_000_000_000_000_123: FrameInfo(640, 480, "cam")}
@@ -88,6 +89,10 @@ def test_token_policy():
     assert access_token(with_token, "0.0.0.0", {"DPTRACKER_CONSOLE_TOKEN": "set-by-me"}) == "set-by-me"
     first, second = access_token(with_token, "127.0.0.1", {}), access_token(with_token, "127.0.0.1", {})
     assert first != second and len(first) >= 32
+
+
+def test_non_finite_numbers_become_null():
+    assert [finite_or_none(v) for v in (1.5, float("nan"), float("inf"))] == [1.5, None, None]
 
 
 def test_console_url():

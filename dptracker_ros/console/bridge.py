@@ -24,7 +24,7 @@ from std_srvs.srv import Trigger
 from dptracker_interfaces.msg import Track, TrackError
 from dptracker_interfaces.srv import InitTrack
 
-from .protocol import stamp_dict
+from .protocol import finite_or_none, stamp_dict
 
 NODE_NAME = "dptracker_console"
 IMAGE_TYPE = "sensor_msgs/msg/Image"
@@ -128,11 +128,12 @@ class ConsoleBridge(Node):
     def _on_track(self, msg: Track) -> None:
         self._on_event({"type": "track", "stamp": stamp_dict(msg.header.stamp), "track_id": msg.track_id,
                         "state": STATE_NAMES.get(msg.state, str(msg.state)),
-                        "box": [msg.x, msg.y, msg.width, msg.height], "score": msg.score})
+                        "box": [finite_or_none(v) for v in (msg.x, msg.y, msg.width, msg.height)],
+                        "score": finite_or_none(msg.score)})
 
     def _on_error(self, msg: TrackError) -> None:
         self._on_event({"type": "error", "stamp": stamp_dict(msg.header.stamp), "track_id": msg.track_id,
-                        "cle": msg.cle, "iou": msg.iou, "success": msg.success})
+                        "cle": finite_or_none(msg.cle), "iou": finite_or_none(msg.iou), "success": msg.success})
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:

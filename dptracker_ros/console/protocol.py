@@ -47,6 +47,11 @@ def stamp_dict(stamp) -> dict:
     return {"sec": stamp.sec, "nanosec": stamp.nanosec}
 
 
+def finite_or_none(value: float) -> float | None:
+    """JSON has no NaN or infinity (the page's JSON.parse would refuse the whole message): null instead."""
+    return value if math.isfinite(value) else None
+
+
 def is_loopback(host: str) -> bool:
     """True for 127.0.0.0/8, ::1 and the name localhost; other names are not resolved (no DNS traffic)."""
     if host == "localhost":

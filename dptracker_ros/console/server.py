@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import contextlib
 import hmac
 import importlib.resources
 import itertools
@@ -57,14 +58,17 @@ class Viewer:
         self._wake.set()
 
     async def pump(self) -> None:
-        while not self.socket.closed:
-            await self._wake.wait()
-            self._wake.clear()
-            while self._events:
-                await self.socket.send_str(self._events.popleft())
-            if self._frame is not None:
-                packet, self._frame = self._frame, None
-                await self.socket.send_bytes(packet)
+        try:
+            while not self.socket.closed:
+                await self._wake.wait()
+                self._wake.clear()
+                while self._events:
+                    await self.socket.send_str(self._events.popleft())
+                if self._frame is not None:
+                    packet, self._frame = self._frame, None
+                    await self.socket.send_bytes(packet)
+        except ConnectionError:   # the browser went away; its handler removes it
+            pass
 
 
 class ConsoleServer:
@@ -194,6 +198,8 @@ class ConsoleServer:
         task = asyncio.create_task(self._stream_frames())
         yield
         task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
 
     async def _stream_frames(self) -> None:
         loop = asyncio.get_running_loop()

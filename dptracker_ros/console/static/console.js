@@ -38,6 +38,7 @@
   const stampKey = (stamp) => `${stamp.sec}.${String(stamp.nanosec).padStart(9, "0")}`;
   const stampBefore = (a, b) => a.sec < b.sec || (a.sec === b.sec && a.nanosec <= b.nanosec);
   const clamp = (value, low, high) => Math.min(Math.max(value, low), high);
+  const fixed = (value, digits) => (value === null ? "n/a" : value.toFixed(digits));   // null: NaN on the node
 
   // messages and errors ---------------------------------------------------------------
 
@@ -134,7 +135,7 @@
         overlayContext.strokeRect(x, y, w, h);
         overlayContext.font = `${Math.round(overlay.width / 40)}px system-ui, sans-serif`;
         overlayContext.fillStyle = overlayContext.strokeStyle;
-        overlayContext.fillText(`${track.state} ${track.score.toFixed(2)}`, x, Math.max(14, y - 6));
+        overlayContext.fillText(`${track.state} ${fixed(track.score, 2)}`, x, Math.max(14, y - 6));
         page.overlayBox = matched ? track.box : null;
       }
     }
@@ -208,7 +209,7 @@
       state.textContent = track.state;
       state.className = `badge state-${track.state}`;
       $("track").textContent = track.track_id ? `track ${track.track_id}` : "no track";
-      $("score").textContent = track.track_id ? `score ${track.score.toFixed(3)}` : "";
+      $("score").textContent = track.track_id ? `score ${fixed(track.score, 3)}` : "";
     }
     if (track.track_id) {
       if (track.track_id !== page.seriesTrack) {
@@ -365,8 +366,12 @@
     socket.onopen = () => setConnection("connected", true);
     socket.onmessage = (message) => {
       if (typeof message.data !== "string") { onFrame(message.data); return; }
-      const event = JSON.parse(message.data);
-      (handlers[event.type] || (() => {}))(event);
+      try {
+        const event = JSON.parse(message.data);
+        (handlers[event.type] || (() => {}))(event);
+      } catch (error) {
+        showError(`could not handle a message from the console: ${error}`);
+      }
     };
     socket.onclose = (event) => {
       setConnection(`disconnected (${event.code}); retrying`, false);
