@@ -26,7 +26,11 @@ def running(tiny_checkpoint, tmp_path_factory):
         peer = RosPeer("dptracker_console_browser_peer")
         try:
             peer.wait_ready(node)
-            yield node, peer, console.wait_url()
+            url = console.wait_url()
+            # The console subscribes once it has found the node's image topic in the graph.
+            peer.spin_until(lambda: peer.image_publisher.get_subscription_count() >= 2, 30,
+                            "the console's image subscription", node)
+            yield node, peer, url
         finally:
             peer.close()
 
@@ -135,7 +139,7 @@ def test_drag_starts_the_track_on_the_shown_frame_overlay_follows_stop_ends_it(r
         box = [track.x, track.y, track.width, track.height]
         np.testing.assert_allclose(box, np.float32(expected_result.box), rtol=0, atol=1e-3)
         # The overlay is the Track of the frame shown, and the state badge follows.
-        peer.spin_until(lambda: page_value(driver, "page.overlayMatched && page.overlayBox") is not None, 15,
+        peer.spin_until(lambda: page_value(driver, "page.overlayMatched ? page.overlayBox : null") is not None, 15,
                         "the overlay of the shown frame", node)
         np.testing.assert_allclose(page_value(driver, "page.overlayBox"), box, rtol=0, atol=1e-3)
         state_name = expected_result.state.name
