@@ -152,7 +152,7 @@ def test_drag_starts_the_track_on_the_shown_frame_overlay_follows_stop_ends_it(r
     msg, after = show(driver, peer, node, frames[5])
     assert (after.track_id, after.state) == (0, 0)
     peer.spin_until(lambda: driver.find_element(By.ID, "state").text == "IDLE", 10, "the page to say IDLE", node)
-    assert page_value(driver, "page.overlayBox") is None
+    assert page_value(driver, "page.overlayMatched") and page_value(driver, "page.overlayBox") is None
 
 
 def test_bad_commands_are_refused_on_the_page_and_change_nothing(running, chromium):  # noqa: F811
