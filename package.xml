@@ -30,8 +30,10 @@
   <!-- Optional inference backend, installed by rosdep only with DPTRACKER_BACKENDS=all set.
        OpenVINO (the other one) has no rosdep key: pip install openvino. -->
   <exec_depend condition="$DPTRACKER_BACKENDS == all">python3-onnxruntime-pip</exec_depend>
+  <exec_depend>python3-aiohttp</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-selenium</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -3,6 +3,7 @@
   ros2 launch dptracker_ros dptracker.launch.py image:=/camera/image_raw bag_path:=/data/run1
   ros2 launch dptracker_ros dptracker.launch.py namespace:=uav2 image:=/uav2/camera/image_raw
   ros2 launch dptracker_ros dptracker.launch.py autostart:=false   # then configure/activate via ~/change_state
+  ros2 launch dptracker_ros dptracker.launch.py console:=true      # + the web console, URL in the log
 
 The compressed topic (subscribe_compressed) is <image>/compressed, as image_transport names it.
 """
@@ -10,6 +11,7 @@ import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch.actions import DeclareLaunchArgument
+from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
@@ -27,6 +29,8 @@ def generate_launch_description():
         DeclareLaunchArgument('bag_path', default_value='', description='record to this bag; empty: off'),
         DeclareLaunchArgument('autostart', default_value='true',
                               description='configure and activate at start; false: a lifecycle manager does'),
+        DeclareLaunchArgument('console', default_value='false', description='also start dptracker-console'),
+        DeclareLaunchArgument('console_port', default_value='8642', description='console TCP port on 127.0.0.1'),
         Node(
             package='dptracker_ros',
             executable='tracker_node',
@@ -42,5 +46,14 @@ def generate_launch_description():
                 },
             ],
             remappings=[('image', LaunchConfiguration('image'))],
+        ),
+        Node(
+            package='dptracker_ros',
+            executable='dptracker-console',
+            name='dptracker_console',
+            namespace=LaunchConfiguration('namespace'),   # it attaches to the dptracker of its namespace
+            output='screen',
+            arguments=['--port', LaunchConfiguration('console_port')],
+            condition=IfCondition(LaunchConfiguration('console')),
         ),
     ])

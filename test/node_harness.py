@@ -35,6 +35,8 @@ class NodeProcess:
     """dptracker-node with the given parameters, output to a log file; killed at exit if still running."""
 
     def __init__(self, log_path: Path, ros_args: tuple[str, ...] = (), **parameters):
+        # The torch path unless a test asks for another: "auto" exports graphs first (a minute).
+        parameters.setdefault("backend", "torch")
         args = [str(NODE_EXECUTABLE), "--ros-args", *ros_args]
         for name, value in parameters.items():
             text = str(value).lower() if isinstance(value, bool) else str(value)

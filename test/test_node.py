@@ -43,7 +43,7 @@ def test_tracks_have_frame_headers_and_tracker_api_boxes(running, tiny_checkpoin
     track_id = response.track_id
     tracks = [peer.publish_and_wait_track(peer.image_message(frame), node) for frame in frames[1:]]
 
-    reference = Tracker.from_checkpoint(tiny_checkpoint, variant="t", color="bgr", num_threads=1)
+    reference = Tracker.from_checkpoint(tiny_checkpoint, variant="t", backend="torch", color="bgr", num_threads=1)
     reference.initialize(frames[0], TARGET_BOX)
     for frame, track in zip(frames[1:], tracks, strict=True):
         expected = reference.track(frame)

@@ -4,6 +4,8 @@ from __future__ import annotations
 import hashlib
 import os
 import pathlib
+import shutil
+import tempfile
 
 from ..model import DPTracker
 from .backends import InferenceBackend, OnnxRuntimeBackend, OpenVinoBackend, TorchBackend
@@ -42,22 +44,38 @@ def weights_fingerprint(model: DPTracker) -> str:
     return digest.hexdigest()[:20]
 
 
+def _export_once(directory: pathlib.Path, export) -> ExportedModel:
+    """The export in ``directory``, made by ``export(tmp_dir)`` first if missing. Written to a
+    private folder and renamed into place, so that processes exporting at once (a node and a test,
+    two nodes) never see or write a half-finished export."""
+    from ..export import ExportedModel
+
+    try:
+        return ExportedModel.read(directory)
+    except FileNotFoundError:
+        pass
+    directory.parent.mkdir(parents=True, exist_ok=True)
+    partial = pathlib.Path(tempfile.mkdtemp(prefix=f".{directory.name}-", dir=directory.parent))
+    try:
+        export(partial)
+        try:
+            os.rename(partial, directory)
+        except OSError:   # another process finished first: use its export
+            pass
+    finally:
+        shutil.rmtree(partial, ignore_errors=True)
+    return ExportedModel.read(directory)
+
+
 def exported_graphs(model: DPTracker, kind: str, cache_dir: str | os.PathLike | None = None):
     """The model's exported graphs of ``kind`` ("onnx" or "openvino"), exporting on first use."""
-    from ..export import ExportedModel, export_onnx, export_openvino
+    from ..export import export_onnx, export_openvino
 
     root = pathlib.Path(cache_dir) if cache_dir else cache_root() / weights_fingerprint(model)
-    onnx_dir, openvino_dir = root / "onnx", root / "openvino"
-    try:
-        onnx_export = ExportedModel.read(onnx_dir)
-    except FileNotFoundError:
-        onnx_export = export_onnx(model, onnx_dir)
+    onnx_export = _export_once(root / "onnx", lambda directory: export_onnx(model, directory))
     if kind == "onnx":
         return onnx_export
-    try:
-        return ExportedModel.read(openvino_dir)
-    except FileNotFoundError:
-        return export_openvino(onnx_export, openvino_dir)
+    return _export_once(root / "openvino", lambda directory: export_openvino(onnx_export, directory))
 
 
 def create_backend(name: str, model: DPTracker, device: str = "cpu", precision: str = "fp32",
