@@ -44,7 +44,7 @@ def weights_fingerprint(model: DPTracker) -> str:
     return digest.hexdigest()[:20]
 
 
-def _export_once(directory: pathlib.Path, export) -> ExportedModel:
+def _export_once(directory: pathlib.Path, export):
     """The export in ``directory``, made by ``export(tmp_dir)`` first if missing. Written to a
     private folder and renamed into place, so that processes exporting at once (a node and a test,
     two nodes) never see or write a half-finished export."""
