@@ -12,7 +12,8 @@ import time
 from pathlib import Path
 
 import pytest
-from test_node_helpers import NodeProcess
+
+from node_harness import NodeProcess
 
 CONSOLE_EXECUTABLE = Path(sys.prefix) / "bin" / "dptracker-console"
 CHROMIUM = Path("/usr/bin/chromium")
