@@ -10,7 +10,7 @@ device: auto
 output_dir: /tmp/dptracker_bundled
 model:
   variant: t
-  pretrained: dptracker_core/assets/dptracker_t_synthetic.pth
+  pretrained: /tmp/dptracker_t_synthetic.pth   # the synthetic-city model; tools/train_bundled_model.sh puts it there
 data:
   datasets:
     - name: real_scenes

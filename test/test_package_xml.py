@@ -12,7 +12,8 @@ ROSDEP_KEYS = {
     "ament_index_python": "ament_index_python", "launch": "launch", "launch_ros": "launch_ros",
     "numpy": "python3-numpy", "cv2": "python3-opencv", "PIL": "python3-pil", "torch": "python3-torch",
     "yaml": "python3-yaml", "matplotlib": "python3-matplotlib", "tqdm": "python3-tqdm",
-    "rosbags": "python3-rosbags-pip", "onnxruntime": "python3-onnxruntime-pip",
+    "rosbags": "python3-rosbags-pip", "onnxruntime": "python3-onnxruntime-pip", "aiohttp": "python3-aiohttp",
+    "builtin_interfaces": "builtin_interfaces",
 }
 # Optional inference backends: imported only inside the functions that use them.
 OPTIONAL = {"onnxruntime", "openvino"}
