@@ -284,3 +284,17 @@ def test_bare_reference_to_a_foreign_function_is_refused(tmp_path):
     torch.save({"net": filled_state_dict("t"), "hook": os.system}, path, pickle_protocol=2)
     with pytest.raises(UnsafeCheckpointError, match="posix.system"):
         load_checkpoint(build_model("t"), path)
+
+
+def test_polyphase_upsample_equals_the_transposed_conv():
+    """The pyramid's upsampling, computed as a 3x3 depthwise conv + pixel shuffle, is the official
+    ConvTranspose2d (same weights, same state-dict key), also at the borders and for odd sizes."""
+    from dptracker_core.model.prompters import Upsample
+    torch.manual_seed(1)
+    upsample = Upsample(3)
+    torch.nn.init.normal_(upsample.conv_transpose.weight)
+    for height, width in ((8, 8), (5, 7), (64, 64)):
+        x = torch.randn(2, 3, height, width)
+        expected = upsample.conv_transpose(x)
+        assert upsample(x).shape == expected.shape == (2, 3, 2 * height, 2 * width)
+        assert (upsample(x) - expected).abs().max().item() < 5e-6

@@ -6,6 +6,7 @@ State-dict names follow the official code (``illumination_prompter``,
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from .deform_conv import OffsetDeformConv2d
@@ -39,18 +40,43 @@ class BlurDownsample(nn.Module):
 
 
 class Upsample(nn.Module):
-    """Learnable depthwise 2x transposed conv, initialised as bilinear upsampling."""
+    """Learnable depthwise 2x transposed conv (kernel 4, stride 2, padding 1), initialised as
+    bilinear upsampling.
+
+    Computed in its polyphase form: output pixel (2m + a, 2n + b) takes a 2x2 subset of the kernel
+    taps over input pixels m-1..m+1, so the transposed conv is one depthwise 3x3 conv producing the
+    four phases as channels, then a pixel shuffle. The same sums of products as
+    ``conv_transpose2d``, but a convolution that runtimes execute fast in bf16 (OpenVINO's bf16
+    transposed-conv kernel took 3 ms of T's 25 ms frame, the grouped conv 0.3 ms).
+    """
 
     def __init__(self, channels: int, kernel_size: int = 4, stride: int = 2):
         super().__init__()
+        if (kernel_size, stride) != (4, 2):
+            raise ValueError("Upsample's polyphase form is written for kernel 4, stride 2 (the pyramid's)")
         self.conv_transpose = nn.ConvTranspose2d(channels, channels, kernel_size, stride=stride,
                                                  padding=(kernel_size - stride) // 2,
                                                  groups=channels, bias=False)
         with torch.no_grad():
             self.conv_transpose.weight.copy_(_bilinear_kernel(kernel_size).expand_as(self.conv_transpose.weight))
 
+    def phase_kernels(self) -> torch.Tensor:
+        """(4C, 1, 3, 3): for phase (a, b), channel c at 4c + 2a + b (pixel_shuffle's order)."""
+        weight = self.conv_transpose.weight[:, 0]            # (C, 4, 4), tap k of output o = 2i + k - 1
+        channels = weight.shape[0]
+        kernels = weight.new_zeros(channels, 2, 2, 3, 3)
+        # Even outputs take taps (3, 1) over inputs (m-1, m); odd outputs taps (2, 0) over (m, m+1).
+        taps = {0: ((0, 3), (1, 1)), 1: ((1, 2), (2, 0))}     # phase -> ((padded offset, tap), ...)
+        for a in (0, 1):
+            for b in (0, 1):
+                for row, tap_y in taps[a]:
+                    for col, tap_x in taps[b]:
+                        kernels[:, a, b, row, col] = weight[:, tap_y, tap_x]
+        return kernels.reshape(channels * 4, 1, 3, 3)
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.conv_transpose(x)
+        phases = F.conv2d(F.pad(x, (1, 1, 1, 1)), self.phase_kernels(), groups=x.shape[1])
+        return F.pixel_shuffle(phases, 2)
 
 
 class GaussianPyramid(nn.Module):
