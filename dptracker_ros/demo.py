@@ -51,6 +51,9 @@ CLIP_FRAMES = 150
 RATE_HZ = 10.0
 GROUND_TRUTH_FILE = "groundtruth.txt"
 
+# The node's first start exports the bundled model's graphs for the default (OpenVINO) path.
+NODE_START_WAIT_S = 600
+
 
 class DemoError(RuntimeError):
     """A demo step that cannot go on; said in one line."""
@@ -141,10 +144,12 @@ def start_console(listening: socket.socket) -> subprocess.Popen:
 
 
 def run_mission(source: Path, ground_truth: Path | None, box: str | None, checkpoint: Path, out: Path,
-                rate: float, console_socket: socket.socket | None = None) -> tuple[Monitor, Path]:
+                rate: float, console_socket: socket.socket | None = None,
+                backend: str = "auto") -> tuple[Monitor, Path]:
     """Node + player + monitor (+ the console); returns what the monitor saw and the bag."""
     bag = out / "bag"
     node = subprocess.Popen([_executable("dptracker-node"), "--ros-args", "-p", f"checkpoint:={checkpoint}",
+                             "-p", f"backend:={backend}",
                              "-p", f"bag_path:={bag}", "-p", "image_qos:=reliable"])
     console = start_console(console_socket) if console_socket is not None else None
     monitor = Monitor()
@@ -152,9 +157,10 @@ def run_mission(source: Path, ground_truth: Path | None, box: str | None, checkp
     try:
         # Image subscribers: the node and this monitor, so that the monitor sees every frame (and the console).
         play_command = [_executable("dptracker-play"), str(source), "--rate", str(rate), "--qos", "reliable",
-                        "--wait", "60", "--subscribers", str(2 if console is None else 3)]
+                        "--wait", str(NODE_START_WAIT_S), "--subscribers", str(2 if console is None else 3)]
         play_command += ["--ground-truth", str(ground_truth), "--init"] if ground_truth else ["--init-box", box]
-        print(f"demo: node started, playing {source} at {rate:g} Hz", flush=True)
+        print(f"demo: node starting (its first run exports the model for OpenVINO: a minute or two), then "
+              f"playing {source} at {rate:g} Hz", flush=True)
         player = subprocess.Popen(play_command)
         last_report = time.monotonic()
         while player.poll() is None:
@@ -250,6 +256,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=CLIP_FRAMES, help="length of the synthetic clip")
     parser.add_argument("--seed", type=int, default=DEMO_SEED)
     parser.add_argument("--rate", type=float, default=RATE_HZ)
+    parser.add_argument("--backend", default="auto", help="the node's backend (default auto: its default path)")
     parser.add_argument("--out", type=Path, default=Path("demo_output"))
     parser.add_argument("--console", action="store_true", help="also start dptracker-console and print its URL")
     parser.add_argument("--console-port", type=int, default=DEFAULT_CONSOLE_PORT,
@@ -279,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
             console_socket = (socket.socket(fileno=args.console_fd) if args.console_fd is not None
                               else socket.create_server(("127.0.0.1", args.console_port)))
         monitor, bag = run_mission(source, ground_truth, args.box, args.checkpoint, args.out, args.rate,
-                                   console_socket)
+                                   console_socket, args.backend)
         if bag_report.main([str(bag), "--out", str(args.out / "report")]) != 0:
             raise DemoError(f"the bag report of {bag} failed")
         truth = read_boxes(ground_truth) if ground_truth else None

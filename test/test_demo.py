@@ -24,7 +24,8 @@ def run_demo(venv_python, *args, timeout=240):
 def test_demo_matches_the_tracker_run_directly(venv_python, tiny_checkpoint, tmp_path):
     checkpoint = tiny_checkpoint
     out = tmp_path / "demo"
-    result = run_demo(venv_python, "--checkpoint", checkpoint, "--frames", 25, "--out", out)
+    # The torch path, as the direct run below (the default path exports graphs first: slower here).
+    result = run_demo(venv_python, "--checkpoint", checkpoint, "--frames", 25, "--out", out, "--backend", "torch")
     assert result.returncode == 0, result.stderr[-2000:]
     assert "=== DPTracker demo summary ===" in result.stdout
     summary = json.loads((out / "summary.json").read_text())

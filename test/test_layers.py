@@ -1,5 +1,6 @@
 """The package's layers import downward only, and the node starts without the heavy evaluation imports."""
 import ast
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -84,3 +85,13 @@ def test_the_demo_does_not_import_the_training_data_package():
     modules = modules_after_import("import dptracker_ros.demo")
     assert "dptracker_core.synthetic" in modules
     assert not {m for m in modules if m.startswith(("dptracker_core.data", "dptracker_core.train"))}
+
+
+def test_readme_concept_table_names_files_that_exist(repo_root):
+    """The README's "paper concept -> file" table matches the tree."""
+    text = (repo_root / "README.md").read_text()
+    table = text.split("| paper concept | file |", 1)[1].split("\n\n", 1)[0]
+    paths = [p for row in table.splitlines()[2:] for p in re.findall(r"`([^`]+/[^`]*)`", row.split("|")[2])]
+    assert len(paths) > 20
+    missing = [p for p in paths if not (repo_root / p).exists()]
+    assert not missing, f"README names files that do not exist: {missing}"
