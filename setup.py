@@ -52,7 +52,7 @@ setup(
     packages=find_packages(
         include=['dptracker_core', 'dptracker_core.*', 'dptracker_ros', 'dptracker_ros.*']),
     # Bundled model weights (dptracker_core/assets/*.pth) and the console's page ship inside the packages.
-    package_data={'dptracker_core': ['assets/*.pth'], 'dptracker_ros': ['console/static/*']},
+    package_data={'dptracker_core': ['assets/*.pth', 'assets/*.gate.json'], 'dptracker_ros': ['console/static/*']},
     data_files=_data_files(),
     install_requires=['setuptools'],
     zip_safe=True,

@@ -3,7 +3,7 @@
 dptracker:
   ros__parameters:
     autostart: true                 # configure + activate at start; false: wait for ~/change_state
-    checkpoint: ""                  # empty: bundled dptracker_core/assets/dptracker_<variant>_synthetic.pth
+    checkpoint: ""                  # empty: bundled dptracker_core/assets/dptracker_<variant>_bundled.pth
     variant: "t"                    # t (ViT-Tiny) or b (ViT-Base)
     backend: "auto"                 # auto (fastest gated path for this CPU), torch, onnxruntime or openvino
     device: "cpu"

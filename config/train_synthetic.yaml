@@ -1,5 +1,6 @@
 # DPTracker-T trained from scratch on the synthetic night generator: the bundled default model
-# (dptracker_core/assets/dptracker_t_synthetic.pth; tools/train_bundled_model.sh runs this).
+# (shipped as dptracker_core/assets/dptracker_t_synthetic.pth until commit 3edc18c; now the starting point of
+# the bundled model, see tools/train_bundled_model.sh).
 # No pretrained weights exist offline, so this is full training with a from-scratch recipe:
 # ViT init, centre-score prior bias, warm-up + cosine at a higher lr, backbone at the full lr,
 # bfloat16 autocast on the CPU, frames pre-rendered once into memory as JPEG.

@@ -46,7 +46,7 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("autostart", True, "configure and activate at start (lifecycle); false: wait in unconfigured "
                   "for ~/change_state"),
     ParameterSpec("checkpoint", "", "DPTracker weights (.pth); empty: the bundled model "
-                  "dptracker_core/assets/dptracker_<variant>_synthetic.pth"),
+                  "dptracker_core/assets/dptracker_<variant>_bundled.pth"),
     ParameterSpec("variant", "t", "network variant: t = ViT-Tiny, b = ViT-Base", choices=VARIANTS),
     ParameterSpec("backend", "auto", "inference backend; auto: the fastest that passed the accuracy gate on "
                   "this CPU (dptracker_core.tracker.paths)", choices=("auto", *BACKENDS)),
