@@ -88,6 +88,15 @@ def test_unsupported_encoding_is_a_diagnostic_logged_once(running):
     assert node.output().count("unsupported encoding '32FC1'") == 1
 
 
+def test_diagnostics_and_log_name_the_inference_path(running):
+    node, peer = running
+    status = peer.wait_diagnostic("", node)
+    values = {v.key: v.value for v in status.values}
+    # The harness asks for the torch backend (precision auto): the path is said, with why it was taken.
+    assert (values["inference_path"], values["inference_path_reason"]) == ("torch fp32", "fastest fp32 path available")
+    assert "inference path torch fp32: fastest fp32 path available" in node.output()
+
+
 def test_step_size_mismatch_is_a_diagnostic(running):
     node, peer = running
     msg = peer.image_message(moving_block_frame(0))
