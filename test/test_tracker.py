@@ -146,7 +146,7 @@ def test_colour_order_can_change_per_call(reference_frames, reference_init_box):
 
 def test_loading_a_tracker_leaves_the_process_thread_count_alone(tiny_checkpoint):
     before = torch.get_num_threads()
-    Tracker.from_checkpoint(tiny_checkpoint, num_threads=before + 1)
+    Tracker.from_checkpoint(tiny_checkpoint, backend="torch", num_threads=before + 1)   # torch: no export
     assert torch.get_num_threads() == before
     set_torch_threads(before + 1)
     try:
