@@ -136,6 +136,7 @@ def test_bad_websocket_messages_are_refused_with_reasons(console):
     assert process.running()
 
 
+@pytest.mark.slow   # three console starts: about 6 s
 def test_non_loopback_bind_without_token_refuses_to_start(tmp_path):
     for host in ("0.0.0.0", "::", "192.0.2.1"):
         result = subprocess.run([str(CONSOLE_EXECUTABLE), "--host", host, "--no-token"], capture_output=True, check=False,

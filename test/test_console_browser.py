@@ -13,7 +13,8 @@ from console_helpers import ConsoleProcess, chromium  # noqa: F401  (fixture)
 
 from node_harness import NodeProcess, RosPeer, moving_block_frame
 
-pytestmark = pytest.mark.ros
+# slow: a real Chromium against a real node (about 12 s); make test runs it, the fast loop does not
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 IMAGE_SIZE = (640, 480)
 

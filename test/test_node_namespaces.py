@@ -4,7 +4,7 @@ import pytest
 
 from node_harness import TARGET_BOX, NodeProcess, RosPeer, moving_block_frame
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.slow]   # two nodes with their bags: about 7 s
 
 
 def test_two_namespaced_nodes_track_their_own_camera_into_their_own_bag(tiny_checkpoint, tmp_path):
