@@ -23,6 +23,7 @@ PRECISIONS = {"fp32": None, "fp16": torch.float16, "bf16": torch.bfloat16}
 
 class InferenceBackend(Protocol):
     name: str
+    precision: str
 
     def ce_template_mask(self) -> torch.Tensor | None: ...
 
@@ -95,6 +96,7 @@ class GraphBackend:
 
 class OnnxRuntimeBackend(GraphBackend):
     name = "onnxruntime"
+    precision = "fp32"
 
     def __init__(self, exported, device: str = "cpu", num_threads: int | None = 1):
         import onnxruntime as ort
@@ -127,6 +129,7 @@ class OpenVinoBackend(GraphBackend):
         import openvino as ov
 
         super().__init__(exported)
+        self.precision = precision
         if precision not in OPENVINO_PRECISIONS:
             raise ValueError(f"openvino precision must be one of {sorted(OPENVINO_PRECISIONS)}, got {precision!r}")
         config = {"INFERENCE_PRECISION_HINT": OPENVINO_PRECISIONS[precision], "PERFORMANCE_HINT": "LATENCY"}

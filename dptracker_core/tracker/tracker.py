@@ -119,7 +119,7 @@ class Tracker:
         self.config = config
         self.color = _check_color(color)
         self.window = hann_window(config.search_size // PATCH_SIZE)
-        self.path = InferencePath(self.backend.name, getattr(self.backend, "precision", "fp32"), "as constructed")
+        self.path = InferencePath(self.backend.name, self.backend.precision, "as constructed")
         self._template = None
         self._ce_mask = None
         self._image_shape = None
