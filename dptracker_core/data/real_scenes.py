@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 
 from ..images import read_rgb
+from ..synthetic import apply_homography, motion_blur_kernel, translation
 from . import lowlight
 from .datasets import DatasetError, SequenceInfo, TrackingDataset
 
@@ -100,18 +101,9 @@ def _read_cutout(path: Path, max_side: int) -> np.ndarray | None:
 
 # --------------------------------------------------------------------------- geometry
 
-def _translation(dx: float, dy: float) -> np.ndarray:
-    return np.array([[1, 0, dx], [0, 1, dy], [0, 0, 1]], np.float64)
-
-
 def _similarity(scale: float, angle: float) -> np.ndarray:
     c, s = np.cos(angle) * scale, np.sin(angle) * scale
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]], np.float64)
-
-
-def _project(m: np.ndarray, points: np.ndarray) -> np.ndarray:
-    p = np.c_[points, np.ones(len(points))] @ m.T
-    return p[:, :2] / p[:, 2:]
 
 
 def _smooth(rng: np.random.Generator, n: int, min_period: float, max_period: float) -> np.ndarray:
@@ -194,8 +186,8 @@ class SceneSequence:
         camera_centre = follow + drift / zoom[:, None] + shake
         perspective = np.array([[1, 0, 0], [0, 1, 0], [tilt[0], tilt[1], 1]])
         self.cameras = np.stack([
-            _translation(config.width / 2, config.height / 2) @ perspective @ _similarity(zoom[i], roll[i])
-            @ _translation(*-camera_centre[i]) for i in range(n)])
+            translation(config.width / 2, config.height / 2) @ perspective @ _similarity(zoom[i], roll[i])
+            @ translation(*-camera_centre[i]) for i in range(n)])
         self.distractors = []
         if self.target_is_cutout and rng.random() < config.distractor_probability:
             for _ in range(int(rng.integers(1, 3))):
@@ -233,8 +225,8 @@ class SceneSequence:
         velocity = speed * np.stack([np.cos(heading), np.sin(heading)], 1)
         positions = centre + np.cumsum(velocity, 0) - velocity[0]
         spin = rng.uniform(-np.pi, np.pi) + rng.uniform(0, 0.6) * _smooth(rng, n, 40, 200)
-        to_centre = _translation(-obj.shape[1] / 2, -obj.shape[0] / 2)
-        transforms = np.stack([_translation(*positions[i]) @ _similarity(scale[i], spin[i]) @ to_centre
+        to_centre = translation(-obj.shape[1] / 2, -obj.shape[0] / 2)
+        transforms = np.stack([translation(*positions[i]) @ _similarity(scale[i], spin[i]) @ to_centre
                                for i in range(n)])
         return _Mover(index, transforms)
 
@@ -294,8 +286,8 @@ class SceneSequence:
     def _outline(self, i: int) -> np.ndarray:
         if self.target_is_cutout:
             hull = self.library.object_hulls[self.target.index]
-            return _project(self.cameras[i] @ self.target.transforms[i], hull)
-        return _project(self.cameras[i], self.region)
+            return apply_homography(self.cameras[i] @ self.target.transforms[i], hull)
+        return apply_homography(self.cameras[i], self.region)
 
     def _annotate(self) -> tuple[np.ndarray, np.ndarray]:
         frame = np.array([[0, 0], [self.config.width, 0], [self.config.width, self.config.height],
@@ -308,7 +300,7 @@ class SceneSequence:
             area = max(_polygon_area(outline), 1e-6)
             seen = _overlap_area(outline, frame)
             if self.occluder is not None and seen > 0:
-                hull = _project(self.cameras[i] @ self.occluder.transforms[i], self.library.object_hulls[self.occluder.index])
+                hull = apply_homography(self.cameras[i] @ self.occluder.transforms[i], self.library.object_hulls[self.occluder.index])
                 seen -= _overlap_area(outline, hull)
             visible.append(seen / area >= self.config.min_visible_fraction)
         return np.asarray(boxes, np.float32), np.asarray(visible, bool)
@@ -321,13 +313,13 @@ class SceneSequence:
     def _paste(self, frame: np.ndarray, mover: _Mover, i: int) -> None:
         rgba = self.library.objects[mover.index]
         m = self.cameras[i] @ mover.transforms[i]
-        corners = _project(m, np.array([[0, 0], [rgba.shape[1], 0], [rgba.shape[1], rgba.shape[0]], [0, rgba.shape[0]]]))
+        corners = apply_homography(m, np.array([[0, 0], [rgba.shape[1], 0], [rgba.shape[1], rgba.shape[0]], [0, rgba.shape[0]]]))
         x0, y0 = np.maximum(np.floor(corners.min(0)).astype(int) - 1, 0)
         x1 = min(int(np.ceil(corners[:, 0].max())) + 2, frame.shape[1])
         y1 = min(int(np.ceil(corners[:, 1].max())) + 2, frame.shape[0])
         if x1 <= x0 or y1 <= y0:
             return
-        patch = cv2.warpPerspective(rgba, _translation(-x0, -y0) @ m, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR)
+        patch = cv2.warpPerspective(rgba, translation(-x0, -y0) @ m, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR)
         colour = patch[..., :3].astype(np.float32)
         if mover.tint is not None:
             colour = np.clip(colour @ mover.tint.T.astype(np.float32), 0, 255)
@@ -341,7 +333,7 @@ class SceneSequence:
         stride = 8
         shape = (self.config.height // stride, self.config.width // stride)
         zoom = np.sqrt(abs(np.linalg.det(self.cameras[i][:2, :2])))
-        centres = _project(self.cameras[i], self.lamp_centres) if len(self.lamp_centres) else np.zeros((0, 2))
+        centres = apply_homography(self.cameras[i], self.lamp_centres) if len(self.lamp_centres) else np.zeros((0, 2))
         size = (self.config.width, self.config.height)
         pools = lowlight.light_pools(shape, centres / stride, self.lamp_radii * zoom / stride, self.lamp_strengths,
                                      self.light.ambient)
@@ -368,20 +360,10 @@ class SceneSequence:
             motion = self._outline(i).mean(0) - self._outline(i - 1).mean(0)
             length = float(np.hypot(*motion)) * self.exposure_fraction
             if length > 1.5:
-                frame = cv2.filter2D(frame, -1, _line_kernel(length, float(np.arctan2(motion[1], motion[0]))))
+                frame = cv2.filter2D(frame, -1, motion_blur_kernel(length, float(np.arctan2(motion[1], motion[0]))))
         illumination, glare = self._light_maps(i)
         rng = np.random.default_rng([self.seed, i, 0xF4A3E])
         return lowlight.render(frame, self.light, rng, illumination, glare)
-
-
-def _line_kernel(length: float, angle: float) -> np.ndarray:
-    size = int(np.ceil(length)) | 1
-    kernel = np.zeros((size, size), np.float32)
-    c = (size - 1) / 2
-    d = np.array([np.cos(angle), np.sin(angle)]) * (length - 1) / 2
-    cv2.line(kernel, tuple(np.round((c - d) * 16).astype(int)), tuple(np.round((c + d) * 16).astype(int)),
-             1.0, 1, cv2.LINE_AA, shift=4)
-    return kernel / kernel.sum()
 
 
 # --------------------------------------------------------------------------- dataset

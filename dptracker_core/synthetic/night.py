@@ -60,11 +60,12 @@ class NightSequenceConfig:
         return self.name or f"synth_night_{self.seed:05d}"
 
 
-def _translation(dx: float, dy: float) -> np.ndarray:
+def translation(dx: float, dy: float) -> np.ndarray:
+    """The 3x3 homography of a shift by (dx, dy)."""
     return np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]])
 
 
-def _apply_homography(h: np.ndarray, points: np.ndarray) -> np.ndarray:
+def apply_homography(h: np.ndarray, points: np.ndarray) -> np.ndarray:
     """h (..., 3, 3) applied to points (..., K, 2)."""
     p = np.einsum("...ij,...kj->...ki", h[..., :, :2], points) + h[..., None, :, 2]
     return p[..., :2] / p[..., 2:]
@@ -148,7 +149,7 @@ def _car_sprite(rng: np.random.Generator, paint: np.ndarray, length: float, ligh
 def _sprite_to_world(sprite: _Sprite, poses: np.ndarray) -> np.ndarray:
     """Homographies (N, 3, 3): sprite corner coordinates -> world, for poses (N, 3) x, y, heading."""
     h, w = sprite.rgba.shape[:2]
-    scale = np.diag([sprite.length / w, sprite.width / h, 1.0]) @ _translation(-w / 2, -h / 2)
+    scale = np.diag([sprite.length / w, sprite.width / h, 1.0]) @ translation(-w / 2, -h / 2)
     cos, sin = np.cos(poses[:, 2]), np.sin(poses[:, 2])
     pose = np.zeros((len(poses), 3, 3))
     pose[:, 0, 0], pose[:, 0, 1], pose[:, 0, 2] = cos, -sin, poses[:, 0]
@@ -245,7 +246,7 @@ def _draw_roads(albedo: np.ndarray, rng: np.random.Generator) -> None:
 
 
 def _paste_car(albedo: np.ndarray, sprite: _Sprite, pose: np.ndarray) -> None:
-    to_world = _translation(-0.5, -0.5) @ _sprite_to_world(sprite, pose[None])[0] @ _translation(0.5, 0.5)
+    to_world = translation(-0.5, -0.5) @ _sprite_to_world(sprite, pose[None])[0] @ translation(0.5, 0.5)
     _composite(albedo, sprite.rgba, to_world)
 
 
@@ -387,7 +388,7 @@ def _build_world(world_seed: int) -> _World:
 
 def _projected_roi(m: np.ndarray, src_shape: tuple, dst_shape: tuple) -> tuple[int, int, int, int] | None:
     h, w = src_shape[:2]
-    corners = _apply_homography(m, np.array([[0, 0], [w, 0], [w, h], [0, h]], np.float64))
+    corners = apply_homography(m, np.array([[0, 0], [w, 0], [w, h], [0, h]], np.float64))
     x0, y0 = np.floor(corners.min(0)).astype(int) - 1
     x1, y1 = np.ceil(corners.max(0)).astype(int) + 2
     x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, dst_shape[1]), min(y1, dst_shape[0])
@@ -397,7 +398,7 @@ def _projected_roi(m: np.ndarray, src_shape: tuple, dst_shape: tuple) -> tuple[i
 def _warp_patch(src: np.ndarray, m: np.ndarray, roi: tuple[int, int, int, int],
                 border: int = cv2.BORDER_CONSTANT) -> np.ndarray:
     x0, y0, x1, y1 = roi
-    return cv2.warpPerspective(src, _translation(-x0, -y0) @ m, (x1 - x0, y1 - y0),
+    return cv2.warpPerspective(src, translation(-x0, -y0) @ m, (x1 - x0, y1 - y0),
                                flags=cv2.INTER_LINEAR, borderMode=border)
 
 
@@ -416,7 +417,8 @@ def _composite(dst: np.ndarray, rgba: np.ndarray, m: np.ndarray) -> tuple[int, i
     return roi
 
 
-def _line_kernel(length: float, angle: float) -> np.ndarray:
+def motion_blur_kernel(length: float, angle: float) -> np.ndarray:
+    """A normalised anti-aliased line of ``length`` px at ``angle`` (radians): linear motion blur."""
     size = int(np.ceil(length)) | 1
     kernel = np.zeros((size, size), np.float32)
     c, d = size / 2 - 0.5, np.array([np.cos(angle), np.sin(angle)]) * (length - 1) / 2
@@ -511,12 +513,12 @@ class NightSequence:
         x, y, bw, bh = self.boxes.T
         dx = np.clip(0, margin - x, w - margin - (x + bw))
         dy = np.clip(0, margin - y, h - margin - (y + bh))
-        self._homographies = np.einsum("nij,njk->nik", np.stack([_translation(a, b) for a, b in zip(dx, dy, strict=True)]),
+        self._homographies = np.einsum("nij,njk->nik", np.stack([translation(a, b) for a, b in zip(dx, dy, strict=True)]),
                                        homographies)
         self.boxes = self._target_boxes()
         center = np.array([w / 2, h / 2])
         previous = np.concatenate([self._homographies[:1], self._homographies[:-1]])
-        moved = _apply_homography(self._homographies @ np.linalg.inv(previous), center[None, None])[:, 0] - center
+        moved = apply_homography(self._homographies @ np.linalg.inv(previous), center[None, None])[:, 0] - center
         self._blur = moved * 0.6   # exposure covers 60% of the frame interval
 
     def _plan_light(self, rng: np.random.Generator, n: int) -> None:
@@ -544,7 +546,7 @@ class NightSequence:
     def _target_boxes(self) -> np.ndarray:
         sprite = self._target.sprite
         to_image = self._homographies @ _sprite_to_world(sprite, self._target.poses)
-        outline = _apply_homography(to_image, np.broadcast_to(sprite.outline, (len(to_image), *sprite.outline.shape)))
+        outline = apply_homography(to_image, np.broadcast_to(sprite.outline, (len(to_image), *sprite.outline.shape)))
         lo, hi = outline.min(1), outline.max(1)
         return np.column_stack([lo, hi - lo])
 
@@ -554,7 +556,7 @@ class NightSequence:
         h, w = sprite.rgba.shape[:2]
         u, v = np.meshgrid(np.linspace(1, w - 1, 16), np.linspace(1, h - 1, 8))
         samples = np.stack([u.ravel(), v.ravel()], 1)
-        world = _apply_homography(_sprite_to_world(sprite, self._target.poses),
+        world = apply_homography(_sprite_to_world(sprite, self._target.poses),
                                   np.broadcast_to(samples, (len(self._target.poses), *samples.shape)))
         occluders = [(*tree.poses[0, :2], tree.sprite.length / 2) for tree in self._occluders]
         trees = np.concatenate([self._world.trees, np.reshape(occluders, (-1, 3))])
@@ -580,11 +582,11 @@ class NightSequence:
     def _world_to_index(self, i: int) -> np.ndarray:
         """World texel index -> image pixel index, for the periodic copy of the world nearest the target."""
         shift = np.floor(self._target.poses[i, :2] / WORLD) * WORLD
-        return _translation(-0.5, -0.5) @ self._homographies[i] @ _translation(shift[0] + 0.5, shift[1] + 0.5)
+        return translation(-0.5, -0.5) @ self._homographies[i] @ translation(shift[0] + 0.5, shift[1] + 0.5)
 
     def _sprite_to_index(self, car: _Thing, i: int) -> np.ndarray:
         to_world = _sprite_to_world(car.sprite, car.poses[i:i + 1])[0]
-        return _translation(-0.5, -0.5) @ self._homographies[i] @ to_world @ _translation(0.5, 0.5)
+        return translation(-0.5, -0.5) @ self._homographies[i] @ to_world @ translation(0.5, 0.5)
 
     def target_mask(self, i: int) -> np.ndarray:
         """Where the target is drawn in frame i (ignoring occlusion), bool (H, W)."""
@@ -602,7 +604,7 @@ class NightSequence:
         gw, gh = cfg.width // GRID_STRIDE, cfg.height // GRID_STRIDE
         gx, gy = np.meshgrid((np.arange(gw) + 0.5) * GRID_STRIDE, (np.arange(gh) + 0.5) * GRID_STRIDE)
         grid = np.stack([gx, gy], -1).reshape(1, -1, 2)
-        world = _apply_homography(np.linalg.inv(self._homographies[i]), grid)[0].reshape(gh, gw, 2)
+        world = apply_homography(np.linalg.inv(self._homographies[i]), grid)[0].reshape(gh, gw, 2)
         maps = (np.mod(world, WORLD) / LIGHT_STRIDE - 0.5).astype(np.float32)
 
         def sample(image: np.ndarray) -> np.ndarray:
@@ -651,7 +653,7 @@ class NightSequence:
                    illumination[y0:y1, x0:x1])
         blur = self._blur[i]
         if np.hypot(*blur) >= 1.5:
-            signal = cv2.filter2D(signal, -1, _line_kernel(np.hypot(*blur), np.arctan2(blur[1], blur[0])))
+            signal = cv2.filter2D(signal, -1, motion_blur_kernel(np.hypot(*blur), np.arctan2(blur[1], blur[0])))
         # Shot noise (variance proportional to the signal) plus read noise; saturating cast to uint8.
         variance = cv2.addWeighted(signal, self._shot_gain, signal, 0, self._read_noise ** 2)
         noise = cv2.multiply(cv2.sqrt(variance), self._noise(i))
