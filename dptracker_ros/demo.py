@@ -95,7 +95,7 @@ class Monitor:
         reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         self.node.create_subscription(Image, image_topic,
                                       lambda m: self.image_stamps.append(stamp_to_ns(m.header.stamp)), reliable)
-        self.node.create_subscription(Track, "/dptracker/track", self._on_track, reliable)
+        self.track_subscription = self.node.create_subscription(Track, "/dptracker/track", self._on_track, reliable)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
@@ -119,6 +119,16 @@ class Monitor:
         index_of = {stamp: index for index, stamp in enumerate(self.image_stamps)}
         return {index_of[stamp]: box for stamp, (track_id, _, box) in self.tracks.items()
                 if stamp in index_of and track_id != 0}
+
+    def wait_for_track_publisher(self, node: subprocess.Popen, timeout_s: float) -> None:
+        """Spin until the node's track publisher is matched: tracks sent before that would never arrive."""
+        deadline = time.monotonic() + timeout_s
+        while self.track_subscription.get_publisher_count() == 0:
+            if node.poll() is not None:
+                raise DemoError(f"dptracker-node exited with code {node.returncode}")
+            if time.monotonic() > deadline:
+                raise DemoError(f"dptracker-node published no tracks within {timeout_s:.0f} s")
+            self.spin(0.1)
 
     def spin(self, seconds: float) -> None:
         deadline = time.monotonic() + seconds
@@ -161,6 +171,7 @@ def run_mission(source: Path, ground_truth: Path | None, box: str | None, checkp
         play_command += ["--ground-truth", str(ground_truth), "--init"] if ground_truth else ["--init-box", box]
         print(f"demo: node starting (its first run exports the model for OpenVINO: a minute or two), then "
               f"playing {source} at {rate:g} Hz", flush=True)
+        monitor.wait_for_track_publisher(node, NODE_START_WAIT_S)
         player = subprocess.Popen(play_command)
         last_report = time.monotonic()
         while player.poll() is None:

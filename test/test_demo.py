@@ -24,8 +24,10 @@ def run_demo(venv_python, *args, timeout=240):
 def test_demo_matches_the_tracker_run_directly(venv_python, tiny_checkpoint, tmp_path):
     checkpoint = tiny_checkpoint
     out = tmp_path / "demo"
-    # The torch path, as the direct run below (the default path exports graphs first: slower here).
-    result = run_demo(venv_python, "--checkpoint", checkpoint, "--frames", 25, "--out", out, "--backend", "torch")
+    # The torch path, as the direct run below (the default path exports graphs first: slower here), at a
+    # rate that a busy two-core machine keeps up with: the node drops frames it cannot track in time.
+    result = run_demo(venv_python, "--checkpoint", checkpoint, "--frames", 25, "--out", out, "--backend", "torch",
+                      "--rate", 3)
     assert result.returncode == 0, result.stderr[-2000:]
     assert "=== DPTracker demo summary ===" in result.stdout
     summary = json.loads((out / "summary.json").read_text())
