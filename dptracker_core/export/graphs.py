@@ -91,7 +91,7 @@ class ExportedModel:
         return cls(directory, data["suffix"], tuple(data["streams"]))
 
 
-def _quiet_exporter():
+def quiet_exporter():
     for name in ("torch.onnx", "torch.export", "torch._dynamo"):
         logging.getLogger(name).setLevel(logging.ERROR)
 
@@ -100,7 +100,7 @@ def export_onnx(model: DPTracker, directory: str | os.PathLike) -> ExportedModel
     """Write ``template.onnx`` and ``search.onnx`` (dynamo exporter) for ``model``."""
     directory = pathlib.Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    _quiet_exporter()
+    quiet_exporter()
     config = model.config
     model = model.eval()
     template = torch.zeros(1, 3, config.template_size, config.template_size)

@@ -161,12 +161,18 @@ class DPTrackerBackbone(nn.Module):
         view = self.view_prompter(image) if self.config.dvp else patches if self.config.pfi else None
         return TokenStreams(patches + pos_embed, illu, view)
 
-    def forward(self, template: TokenStreams, search: TokenStreams,
-                ce_template_weights: torch.Tensor | None = None,
-                gates: GateExecution = GateExecution.EAGER) -> tuple[torch.Tensor, dict]:
+    @staticmethod
+    def join(template: TokenStreams, search: TokenStreams) -> tuple:
+        """The one-stream sequence: template tokens then search tokens, in each stream."""
         x = torch.cat([template.tokens, search.tokens], dim=1)
         illu = torch.cat([template.illu, search.illu], dim=1) if template.illu is not None else None
         view = torch.cat([template.view, search.view], dim=1) if template.view is not None else None
+        return x, illu, view
+
+    def forward(self, template: TokenStreams, search: TokenStreams,
+                ce_template_weights: torch.Tensor | None = None,
+                gates: GateExecution = GateExecution.EAGER) -> tuple[torch.Tensor, dict]:
+        x, illu, view = self.join(template, search)
         num_template, num_search = template.tokens.shape[1], search.tokens.shape[1]
         if ce_template_weights is None:
             ce_template_weights = x.new_ones(x.shape[0], num_template)

@@ -149,3 +149,28 @@ class OpenVinoBackend(GraphBackend):
     def _run_search(self, inputs):
         result = self._search_request.infer(inputs)
         return [result[out] for out in self.search.outputs]
+
+
+class OpenVinoSegmentedBackend(GraphBackend):
+    """DPTracker-T in OpenVINO as a chain of graphs (``export.segments``), the gates decided between
+    them in fp32: the int8 path (stem and gated blocks quantized), or the same chain in fp32."""
+
+    name = "openvino"
+
+    def __init__(self, exported, num_threads: int | None = 1):
+        import openvino as ov
+
+        from ..export.segments import compile_segments
+
+        super().__init__(exported)
+        self.precision = exported.precision
+        config = {"PERFORMANCE_HINT": "LATENCY", **({"INFERENCE_NUM_THREADS": num_threads} if num_threads else {})}
+        self._template, self._chain = compile_segments(ov.Core(), exported, config)
+
+    def encode_template(self, template: torch.Tensor):
+        return self._template({"template": template.numpy()})
+
+    def predict(self, template, search, ce_template_mask):
+        outputs, _ = self._chain(template, search.numpy())
+        return HeadPeak(*(torch.from_numpy(np.asarray(outputs[name], dtype=np.float32))
+                          for name in ("score_map", "box")))

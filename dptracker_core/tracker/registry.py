@@ -8,7 +8,7 @@ import shutil
 import tempfile
 
 from ..model import DPTracker
-from .backends import InferenceBackend, OnnxRuntimeBackend, OpenVinoBackend, TorchBackend
+from .backends import InferenceBackend, OnnxRuntimeBackend, OpenVinoBackend, OpenVinoSegmentedBackend, TorchBackend
 
 BACKENDS = ("torch", "onnxruntime", "openvino")
 
@@ -23,7 +23,10 @@ def _export_code_versions() -> bytes:
     from importlib import metadata
 
     package = pathlib.Path(__file__).resolve().parent.parent
-    sources = sorted([*(package / "model").glob("*.py"), *(package / "export").glob("*.py")])
+    # The int8 export also depends on its calibration crops: the scene generator and the crop code.
+    sources = sorted([*(package / "model").glob("*.py"), *(package / "export").glob("*.py"),
+                      *(package / "synthetic").glob("*.py"), package / "tracker" / "calibration.py",
+                      package / "tracker" / "crop.py"])
     versions = []
     for name in ("torch", "onnx", "onnxruntime", "openvino"):
         try:
@@ -44,14 +47,15 @@ def weights_fingerprint(model: DPTracker) -> str:
     return digest.hexdigest()[:20]
 
 
-def _export_once(directory: pathlib.Path, export):
+def _export_once(directory: pathlib.Path, export, kind=None):
     """The export in ``directory``, made by ``export(tmp_dir)`` first if missing. Written to a
     private folder and renamed into place, so that processes exporting at once (a node and a test,
     two nodes) never see or write a half-finished export."""
     from ..export import ExportedModel
 
+    kind = kind or ExportedModel
     try:
-        return ExportedModel.read(directory)
+        return kind.read(directory)
     except FileNotFoundError:
         pass
     directory.parent.mkdir(parents=True, exist_ok=True)
@@ -64,14 +68,23 @@ def _export_once(directory: pathlib.Path, export):
             pass
     finally:
         shutil.rmtree(partial, ignore_errors=True)
-    return ExportedModel.read(directory)
+    return kind.read(directory)
 
 
 def exported_graphs(model: DPTracker, kind: str, cache_dir: str | os.PathLike | None = None):
-    """The model's exported graphs of ``kind`` ("onnx" or "openvino"), exporting on first use."""
+    """The model's exported graphs of ``kind`` ("onnx", "openvino", or "openvino-int8": T's segments,
+    calibrated), exporting on first use."""
     from ..export import export_onnx, export_openvino
 
     root = pathlib.Path(cache_dir) if cache_dir else cache_root() / weights_fingerprint(model)
+    if kind == "openvino-int8":
+        from ..export.segments import SegmentedExport, export_segments_onnx, export_segments_openvino
+        from .calibration import calibration_pairs
+
+        segments = _export_once(root / "segments-onnx", lambda directory: export_segments_onnx(model, directory),
+                                SegmentedExport)
+        return _export_once(root / kind, lambda directory: export_segments_openvino(
+            segments, directory, calibration_pairs()), SegmentedExport)
     onnx_export = _export_once(root / "onnx", lambda directory: export_onnx(model, directory))
     if kind == "onnx":
         return onnx_export
@@ -86,6 +99,10 @@ def create_backend(name: str, model: DPTracker, device: str = "cpu", precision: 
         if precision != "fp32":
             raise ValueError("the onnxruntime backend runs fp32 only; use openvino for bf16")
         return OnnxRuntimeBackend(exported_graphs(model, "onnx", cache_dir), device=device, num_threads=num_threads)
+    if name == "openvino" and precision == "int8":
+        if model.config.gated_from_block is None:
+            raise ValueError(f"openvino int8 runs gated models (T) only, not {model.config.name}")
+        return OpenVinoSegmentedBackend(exported_graphs(model, "openvino-int8", cache_dir), num_threads=num_threads)
     if name == "openvino":
         return OpenVinoBackend(exported_graphs(model, "openvino", cache_dir), device=device, precision=precision,
                                num_threads=num_threads)

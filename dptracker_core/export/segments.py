@@ -1,0 +1,265 @@
+"""DPTracker-T's search graph cut into segments, for int8.
+
+NNCF cannot calibrate the one-graph export's ``If`` blocks (a branch that calibration never
+takes has no data), so the int8 path runs T's search as a chain of plain graphs instead:
+
+* ``stem``: template streams + search crop -> the streams after the blocks that always run;
+* ``gates``: the token sequence -> the probability of every gated block (kept in fp32: the
+  decisions must be those of the fp32 model);
+* ``block_<i>``: one gated block, run by the backend only when its gate fires, as the eager model
+  does (``GateExecution.EAGER``);
+* ``head``: final norm and the centre head's peak, as ``DPTracker.track_peak``.
+
+Each graph's inputs and outputs are named after the streams (``seq_x``, ``seq_illu``, ``seq_view``;
+an output of the next stream value is ``<name>_next``), so the backend feeds them by name.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import pathlib
+
+import numpy as np
+import torch
+from torch import nn
+
+from ..model import DPTracker, TokenStreams
+from ..model.gates import gate_probability
+from ..model.head import hann_window
+from .graphs import OUTPUT_NAMES, TemplateGraph, quiet_exporter, stream_names
+
+# Prefixed: the exporter names internal values after ops ("view"), and a clash breaks the graph.
+SEQUENCE_STREAMS = ("seq_x", "seq_illu", "seq_view")
+TOKENS = SEQUENCE_STREAMS[0]
+NEXT = "_next"
+
+
+def _sequence_names(model: DPTracker, block=None) -> list[str]:
+    """The streams a segment carries: all three with PFI (only ``x`` for a block without PFI)."""
+    if not model.config.pfi or (block is not None and not block.has_pfi):
+        return [SEQUENCE_STREAMS[0]]
+    return list(SEQUENCE_STREAMS)
+
+
+class StemSegment(nn.Module):
+    def __init__(self, model: DPTracker):
+        super().__init__()
+        self.model = model
+
+    def forward(self, *inputs: torch.Tensor):
+        *streams, search = inputs
+        backbone = self.model.backbone
+        template = TokenStreams(*streams, *(None,) * (3 - len(streams)))
+        x, illu, view = backbone.join(template, backbone.embed(search, backbone.pos_embed_x))
+        for block in backbone.blocks[:self.model.config.gated_from_block]:
+            x, illu, view, _ = block(x, illu, view)
+        return tuple(s for s in (x, illu, view) if s is not None)
+
+
+class GatesSegment(nn.Module):
+    def __init__(self, model: DPTracker):
+        super().__init__()
+        self.blocks = model.backbone.blocks[model.config.gated_from_block:]
+
+    def forward(self, x: torch.Tensor):
+        return torch.cat([gate_probability(block.active_score_module, x) for block in self.blocks], dim=1)
+
+
+class BlockSegment(nn.Module):
+    def __init__(self, model: DPTracker, index: int):
+        super().__init__()
+        self.block = model.backbone.blocks[index]
+        self.pfi = self.block.has_pfi
+
+    def forward(self, *streams: torch.Tensor):
+        x, illu, view = (*streams, None, None)[:3]
+        out = self.block(x, illu, view)[:3]
+        return tuple(out) if self.pfi else out[0]
+
+
+class HeadSegment(nn.Module):
+    def __init__(self, model: DPTracker):
+        super().__init__()
+        self.model = model
+        self.register_buffer("window", hann_window(model.config.search_grid))
+
+    def forward(self, x: torch.Tensor):
+        search_tokens = self.model.backbone.norm(x)[:, -self.model.config.num_search_tokens:]
+        return tuple(self.model.box_head.peak(search_tokens, self.window))
+
+
+@dataclasses.dataclass(frozen=True)
+class SegmentedExport:
+    """Where the graphs of one segmented export are: template, stem, gates, one per gated block, head."""
+
+    directory: pathlib.Path
+    suffix: str
+    streams: tuple[str, ...]
+    blocks: tuple[int, ...]
+
+    @property
+    def template_path(self) -> pathlib.Path:
+        return self.directory / f"template{self.suffix}"
+
+    def path(self, segment: str) -> pathlib.Path:
+        return self.directory / f"{segment}{self.suffix}"
+
+    @property
+    def segments(self) -> list[str]:
+        return ["stem", "gates", *(f"block_{i}" for i in self.blocks), "head"]
+
+    @property
+    def precision(self) -> str:
+        manifest = json.loads((self.directory / "dptracker_export.json").read_text())
+        return manifest.get("precision", "fp32")
+
+    def write_manifest(self, **extra) -> None:
+        (self.directory / "dptracker_export.json").write_text(json.dumps(
+            {"suffix": self.suffix, "streams": list(self.streams), "blocks": list(self.blocks), **extra},
+            indent=1))
+
+    @classmethod
+    def read(cls, directory: str | os.PathLike) -> SegmentedExport:
+        directory = pathlib.Path(directory)
+        manifest = directory / "dptracker_export.json"
+        if not manifest.is_file():
+            raise FileNotFoundError(f"{directory} holds no DPTracker export (no dptracker_export.json)")
+        data = json.loads(manifest.read_text())
+        if "blocks" not in data:
+            raise FileNotFoundError(f"{directory} holds a one-graph export, not a segmented one")
+        return cls(directory, data["suffix"], tuple(data["streams"]), tuple(data["blocks"]))
+
+
+def export_segments_onnx(model: DPTracker, directory: str | os.PathLike) -> SegmentedExport:
+    """Write the template graph and the search segments of a gated model (T) as ONNX."""
+    config = model.config
+    if config.gated_from_block is None or config.ce_blocks:
+        raise ValueError(f"segmented export is for gated models without candidate elimination, not {config.name}")
+    directory = pathlib.Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    quiet_exporter()
+    model = model.eval()
+    blocks = tuple(range(config.gated_from_block, config.depth))
+    exported = SegmentedExport(directory, ".onnx", tuple(stream_names(model)), blocks)
+    template = torch.zeros(1, 3, config.template_size, config.template_size)
+    search = torch.zeros(1, 3, config.search_size, config.search_size)
+    sequence = _sequence_names(model)
+    with torch.no_grad():
+        streams = TemplateGraph(model)(template)
+        torch.onnx.export(TemplateGraph(model).eval(), (template,), exported.template_path, dynamo=True,
+                          input_names=["template"], output_names=list(exported.streams), verbose=False)
+        tokens = StemSegment(model)(*streams, search)
+        torch.onnx.export(StemSegment(model).eval(), (*streams, search), exported.path("stem"), dynamo=True,
+                          input_names=[*exported.streams, "search"], output_names=[n + NEXT for n in sequence],
+                          verbose=False)
+        torch.onnx.export(GatesSegment(model).eval(), (tokens[0],), exported.path("gates"), dynamo=True,
+                          input_names=[SEQUENCE_STREAMS[0]], output_names=["probabilities"], verbose=False)
+        for index in blocks:
+            names = _sequence_names(model, model.backbone.blocks[index])
+            torch.onnx.export(BlockSegment(model, index).eval(), tuple(tokens[:len(names)]),
+                              exported.path(f"block_{index}"), dynamo=True, input_names=names,
+                              output_names=[n + NEXT for n in names], verbose=False)
+        torch.onnx.export(HeadSegment(model).eval(), (tokens[0],), exported.path("head"), dynamo=True,
+                          input_names=[SEQUENCE_STREAMS[0]], output_names=list(OUTPUT_NAMES), verbose=False)
+    exported.write_manifest(variant=config.name)
+    return exported
+
+
+class SegmentChain:
+    """Runs a segmented export's search segments in order, skipping blocks whose gate stays shut.
+
+    ``compiled`` maps a segment name to a callable taking and returning ``{name: array}``.
+    ``record``, if given, receives every segment's inputs (gated blocks' inputs too when they
+    are skipped: calibration needs data for every block).
+    """
+
+    def __init__(self, blocks: tuple[int, ...], compiled: dict):
+        self.blocks = blocks
+        self.compiled = compiled
+
+    def __call__(self, template_streams: dict, search: np.ndarray, record=None) -> tuple[dict, list[int]]:
+        """The head's outputs and the gated blocks that ran."""
+        state = self._step("stem", {**template_streams, "search": search}, record)
+        ran = []
+        for position, index in enumerate(self.blocks):
+            name = f"block_{index}"
+            fires = self.compiled["gates"]({TOKENS: state[TOKENS]})["probabilities"][0, position] > 0.5
+            if fires:
+                ran.append(index)
+                state.update(self._step(name, state, record))
+            elif record is not None:
+                record(name, {k: state[k] for k in self.compiled[name].input_names})
+        return self._step("head", state, record), ran
+
+    def _step(self, name: str, feeds: dict, record) -> dict:
+        segment = self.compiled[name]
+        inputs = {k: feeds[k] for k in segment.input_names}
+        if record is not None:
+            record(name, inputs)
+        return {k.removesuffix(NEXT): v for k, v in segment(inputs).items()}
+
+
+class OpenVinoSegment:
+    """One compiled segment with its own infer request, called with and returning ``{name: array}``."""
+
+    def __init__(self, compiled):
+        self.request = compiled.create_infer_request()
+        self.input_names = [port.get_any_name() for port in compiled.inputs]
+        self.outputs = compiled.outputs
+
+    def __call__(self, inputs: dict) -> dict:
+        result = self.request.infer(inputs)
+        return {port.get_any_name(): result[port] for port in self.outputs}
+
+
+def compile_segments(core, exported: SegmentedExport, config: dict, models: dict | None = None) -> tuple:
+    """(template, chain) of an OpenVINO segmented export, compiled for the CPU with ``config``;
+    ``models`` (name -> ``ov.Model``) stands in for the files where given."""
+    models = models or {}
+
+    def compiled(name):
+        return OpenVinoSegment(core.compile_model(models.get(name, str(exported.path(name))), "CPU", config))
+
+    return compiled("template"), SegmentChain(exported.blocks, {name: compiled(name) for name in exported.segments})
+
+
+# Segments that int8 quantizes: the gates stay fp32 (the decisions), the head too (box precision).
+QUANTIZED_SEGMENTS = ("stem", "block_")
+
+
+def export_segments_openvino(onnx_export: SegmentedExport, directory: str | os.PathLike,
+                             calibration: list[tuple[np.ndarray, np.ndarray]] | None = None) -> SegmentedExport:
+    """Convert the segments to OpenVINO IR: fp32, or with ``calibration`` the stem and the blocks
+    quantized to int8 by NNCF (static, symmetric, transformer preset), calibrated on the inputs each
+    segment sees when the fp32 segments run on ``calibration``'s (template crop, search crop) pairs
+    (network-normalised)."""
+    import openvino as ov
+
+    directory = pathlib.Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    exported = SegmentedExport(directory, ".xml", onnx_export.streams, onnx_export.blocks)
+    models = {name: ov.convert_model(onnx_export.path(name)) for name in ["template", *exported.segments]}
+    if calibration is not None:
+        models = _quantized(exported, models, calibration)
+    for name, model in models.items():
+        ov.save_model(model, exported.path(name), compress_to_fp16=False)
+    exported.write_manifest(precision="int8" if calibration is not None else "fp32",
+                            calibration_pairs=len(calibration or ()))
+    return exported
+
+
+def _quantized(exported: SegmentedExport, models: dict, calibration) -> dict:
+    import nncf
+    import openvino as ov
+
+    template, chain = compile_segments(ov.Core(), exported, {"INFERENCE_PRECISION_HINT": "f32"}, models)
+    recorded: dict[str, list[dict]] = {name: [] for name in exported.segments}
+    for template_crop, search_crop in calibration:
+        chain(template({"template": template_crop}), search_crop,
+              record=lambda name, inputs: recorded[name].append(dict(inputs)))
+    nncf.set_log_level(40)
+    return {name: nncf.quantize(model, nncf.Dataset(recorded[name]), subset_size=len(recorded[name]),
+                                model_type=nncf.ModelType.TRANSFORMER)
+            if name.startswith(QUANTIZED_SEGMENTS) else model
+            for name, model in models.items()}
