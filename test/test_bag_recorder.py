@@ -29,6 +29,13 @@ def record_sequence(path, frames=24, split_seconds=0.1, pause=0.01):
         recorder.record("/dptracker/track", track, 1_000_000 + index)
         recorder.record("/dptracker/error", error, 1_000_000 + index)
         time.sleep(pause)
+        if index == frames // 2:
+            # Halfway, a gap longer than the split, once the first half is on disk (a busy machine may
+            # start the recorder thread late): the bag has a closed file whatever the load.
+            deadline = time.monotonic() + 10
+            while recorder.messages_written < 2 * (index + 1) and time.monotonic() < deadline:
+                time.sleep(0.01)
+            time.sleep(2 * split_seconds)
     recorder.close()
     return recorder
 

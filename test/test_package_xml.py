@@ -16,8 +16,8 @@ ROSDEP_KEYS = {
     "builtin_interfaces": "builtin_interfaces",
 }
 # Optional inference backends: imported only inside the functions that use them.
-OPTIONAL = {"onnxruntime", "openvino"}
-NO_ROSDEP_KEY = {"openvino"}   # pip install openvino (README)
+OPTIONAL = {"onnxruntime", "openvino", "nncf"}
+NO_ROSDEP_KEY = {"openvino", "nncf"}   # pip install openvino nncf (README)
 OWN = {"dptracker_core", "dptracker_ros"}
 
 

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import hashlib
+import multiprocessing
 import os
 import pathlib
 import shutil
@@ -47,13 +48,22 @@ def weights_fingerprint(model: DPTracker) -> str:
     return digest.hexdigest()[:20]
 
 
-def _export_once(directory: pathlib.Path, export, kind=None):
-    """The export in ``directory``, made by ``export(tmp_dir)`` first if missing. Written to a
-    private folder and renamed into place, so that processes exporting at once (a node and a test,
-    two nodes) never see or write a half-finished export."""
-    from ..export import ExportedModel
+def _export_in_child(function, source, directory, extra) -> None:
+    import torch
 
-    kind = kind or ExportedModel
+    # OpenMP's thread pool does not survive fork: a forked child that runs parallel torch ops hangs
+    # (torch's DataLoader workers set one thread for the same reason).
+    torch.set_num_threads(1)
+    function(source, directory, *extra)
+
+
+def _export_once(directory: pathlib.Path, kind, function, source, *extra):
+    """The export in ``directory``, made first by ``function(source, tmp_dir, *extra)`` if missing.
+
+    The export runs in a child process: the tracking process must not keep the exporter's threads
+    and memory (a process that had exported ran the graphs 30 % slower). It writes to a private
+    folder renamed into place, so processes exporting at once (a node and a test, two nodes)
+    never see or write a half-finished export."""
     try:
         return kind.read(directory)
     except FileNotFoundError:
@@ -61,7 +71,13 @@ def _export_once(directory: pathlib.Path, export, kind=None):
     directory.parent.mkdir(parents=True, exist_ok=True)
     partial = pathlib.Path(tempfile.mkdtemp(prefix=f".{directory.name}-", dir=directory.parent))
     try:
-        export(partial)
+        # fork, not spawn: spawn would import the caller's __main__ again, and pickle the model.
+        child = multiprocessing.get_context("fork").Process(target=_export_in_child,
+                                                            args=(function, source, partial, extra))
+        child.start()
+        child.join()
+        if child.exitcode != 0:
+            raise RuntimeError(f"exporting {directory.name} failed (exit code {child.exitcode}; its error is above)")
         try:
             os.rename(partial, directory)
         except OSError:   # another process finished first: use its export
@@ -71,24 +87,27 @@ def _export_once(directory: pathlib.Path, export, kind=None):
     return kind.read(directory)
 
 
+def _export_int8(segments, directory) -> None:
+    from ..export.segments import export_segments_openvino
+    from .calibration import calibration_pairs
+
+    export_segments_openvino(segments, directory, calibration_pairs())
+
+
 def exported_graphs(model: DPTracker, kind: str, cache_dir: str | os.PathLike | None = None):
     """The model's exported graphs of ``kind`` ("onnx", "openvino", or "openvino-int8": T's segments,
     calibrated), exporting on first use."""
-    from ..export import export_onnx, export_openvino
+    from ..export import ExportedModel, export_onnx, export_openvino
+    from ..export.segments import SegmentedExport, export_segments_onnx
 
     root = pathlib.Path(cache_dir) if cache_dir else cache_root() / weights_fingerprint(model)
     if kind == "openvino-int8":
-        from ..export.segments import SegmentedExport, export_segments_onnx, export_segments_openvino
-        from .calibration import calibration_pairs
-
-        segments = _export_once(root / "segments-onnx", lambda directory: export_segments_onnx(model, directory),
-                                SegmentedExport)
-        return _export_once(root / kind, lambda directory: export_segments_openvino(
-            segments, directory, calibration_pairs()), SegmentedExport)
-    onnx_export = _export_once(root / "onnx", lambda directory: export_onnx(model, directory))
+        segments = _export_once(root / "segments-onnx", SegmentedExport, export_segments_onnx, model)
+        return _export_once(root / kind, SegmentedExport, _export_int8, segments)
+    onnx_export = _export_once(root / "onnx", ExportedModel, export_onnx, model)
     if kind == "onnx":
         return onnx_export
-    return _export_once(root / "openvino", lambda directory: export_openvino(onnx_export, directory))
+    return _export_once(root / "openvino", ExportedModel, export_openvino, onnx_export)
 
 
 def create_backend(name: str, model: DPTracker, device: str = "cpu", precision: str = "fp32",
