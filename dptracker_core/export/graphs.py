@@ -78,17 +78,27 @@ class ExportedModel:
         return self.directory / f"search{self.suffix}"
 
     def write_manifest(self, **extra) -> None:
-        (self.directory / "dptracker_export.json").write_text(json.dumps(
-            {"suffix": self.suffix, "streams": list(self.streams), **extra}, indent=1))
+        write_manifest(self.directory, suffix=self.suffix, streams=list(self.streams), **extra)
 
     @classmethod
     def read(cls, directory: str | os.PathLike) -> ExportedModel:
-        directory = pathlib.Path(directory)
-        manifest = directory / "dptracker_export.json"
-        if not manifest.is_file():
-            raise FileNotFoundError(f"{directory} holds no DPTracker export (no dptracker_export.json)")
-        data = json.loads(manifest.read_text())
-        return cls(directory, data["suffix"], tuple(data["streams"]))
+        data = read_manifest(directory)
+        return cls(pathlib.Path(directory), data["suffix"], tuple(data["streams"]))
+
+
+MANIFEST = "dptracker_export.json"
+
+
+def write_manifest(directory: pathlib.Path, **fields) -> None:
+    (directory / MANIFEST).write_text(json.dumps(fields, indent=1))
+
+
+def read_manifest(directory: str | os.PathLike) -> dict:
+    """An export folder's manifest; FileNotFoundError where there is no (finished) export."""
+    manifest = pathlib.Path(directory) / MANIFEST
+    if not manifest.is_file():
+        raise FileNotFoundError(f"{directory} holds no DPTracker export (no {MANIFEST})")
+    return json.loads(manifest.read_text())
 
 
 def quiet_exporter():

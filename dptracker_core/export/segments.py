@@ -16,7 +16,6 @@ an output of the next stream value is ``<name>_next``), so the backend feeds the
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import pathlib
 
@@ -27,7 +26,7 @@ from torch import nn
 from ..model import DPTracker, TokenStreams
 from ..model.gates import gate_probability
 from ..model.head import hann_window
-from .graphs import OUTPUT_NAMES, TemplateGraph, quiet_exporter, stream_names
+from .graphs import OUTPUT_NAMES, TemplateGraph, quiet_exporter, read_manifest, stream_names, write_manifest
 
 # Prefixed: the exporter names internal values after ops ("view"), and a clash breaks the graph.
 SEQUENCE_STREAMS = ("seq_x", "seq_illu", "seq_view")
@@ -111,21 +110,16 @@ class SegmentedExport:
 
     @property
     def precision(self) -> str:
-        manifest = json.loads((self.directory / "dptracker_export.json").read_text())
-        return manifest.get("precision", "fp32")
+        return read_manifest(self.directory).get("precision", "fp32")
 
     def write_manifest(self, **extra) -> None:
-        (self.directory / "dptracker_export.json").write_text(json.dumps(
-            {"suffix": self.suffix, "streams": list(self.streams), "blocks": list(self.blocks), **extra},
-            indent=1))
+        write_manifest(self.directory, suffix=self.suffix, streams=list(self.streams), blocks=list(self.blocks),
+                       **extra)
 
     @classmethod
     def read(cls, directory: str | os.PathLike) -> SegmentedExport:
+        data = read_manifest(directory)
         directory = pathlib.Path(directory)
-        manifest = directory / "dptracker_export.json"
-        if not manifest.is_file():
-            raise FileNotFoundError(f"{directory} holds no DPTracker export (no dptracker_export.json)")
-        data = json.loads(manifest.read_text())
         if "blocks" not in data:
             raise FileNotFoundError(f"{directory} holds a one-graph export, not a segmented one")
         return cls(directory, data["suffix"], tuple(data["streams"]), tuple(data["blocks"]))
