@@ -61,7 +61,8 @@ def _export_once(directory: pathlib.Path, kind, function, source, *extra):
     """The export in ``directory``, made first by ``function(source, tmp_dir, *extra)`` if missing.
 
     The export runs in a child process: the tracking process must not keep the exporter's threads
-    and memory (a process that had exported ran the graphs 30 % slower). It writes to a private
+    and memory (in dptracker-bench, a run that exported in-process tracked at 466-497 ms with 773 MB
+    RSS; with the child, 114 ms and 483 MB, as a run from the cache). It writes to a private
     folder renamed into place, so processes exporting at once (a node and a test, two nodes)
     never see or write a half-finished export."""
     try:
