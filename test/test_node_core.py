@@ -242,7 +242,10 @@ def test_bad_input_is_reported_and_a_failing_tracker_ends_the_track_not_the_work
     tracker.fail_with = RuntimeError("backend lost its device")
     tracking.frame_received(frame(3))
     deadline = time.monotonic() + 5
-    while tracking.health().values["worker_errors"] < 1 and time.monotonic() < deadline:
+    # The counter is raised before the traceback is logged: wait for both (a busy machine came between them).
+    while (tracking.health().values["worker_errors"] < 1
+           or not any("Traceback" in message for level, message in outputs.logs if level == core.ERROR)) \
+            and time.monotonic() < deadline:
         time.sleep(0.01)
     health = tracking.health()
     assert health.level == core.ERROR and "worker error, track ended: RuntimeError: backend lost" in health.message
