@@ -1,5 +1,5 @@
 """T's segmented export (the int8 path's graphs): in fp32 the chain runs the eager model's blocks
-and gives its boxes; int8 quantizes the stem and the blocks, never the gates or the head."""
+and gives its boxes; int8 quantizes the gated blocks, never the stem, the gates or the head."""
 import numpy as np
 import openvino as ov
 import pytest
@@ -49,12 +49,12 @@ def _fake_quantize_count(path) -> int:
 
 
 @pytest.mark.slow
-def test_int8_quantizes_the_stem_and_blocks_only(segments, reference_frames, reference_init_box):
+def test_int8_quantizes_the_gated_blocks_only(segments, reference_frames, reference_init_box):
     _, onnx_export, directory = segments
     exported = export_segments_openvino(onnx_export, directory / "int8", calibration_pairs(2, 3))
-    for name in ["stem", *(f"block_{i}" for i in exported.blocks)]:
+    for name in (f"block_{i}" for i in exported.blocks):
         assert _fake_quantize_count(exported.path(name)) > 0, name
-    for name in ("template", "gates", "head"):
+    for name in ("template", "stem", "gates", "head"):
         assert _fake_quantize_count(exported.path(name)) == 0, name
     tracker = Tracker(backend=OpenVinoSegmentedBackend(exported))
     assert tracker.path.precision == "int8"

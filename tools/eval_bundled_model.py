@@ -111,13 +111,14 @@ def per_sequence_table(set_name: str, metrics: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def gate_record(paths, set_metrics: dict, deviations: dict) -> dict:
+def gate_record(paths, set_metrics: dict, deviations: dict, previous: dict | None = None) -> dict:
     """The accuracy gate of each reduced-precision path: success AUC within GATE_AUC_POINTS of torch
-    fp32 on every held-out set; the mean box deviation from fp32 is reported beside it."""
+    fp32 on every held-out set; the mean box deviation from fp32 is reported beside it. Paths of
+    ``previous`` (the gate file so far, maybe measured on another CPU) are kept unless measured again."""
     from dptracker_core.benchmark import cpu_description
     from dptracker_core.tracker.paths import GATE_AUC_POINTS
 
-    record = {"cpu": cpu_description(), "reference": "torch:fp32", "auc_points": GATE_AUC_POINTS, "paths": {}}
+    record = {"reference": "torch:fp32", "auc_points": GATE_AUC_POINTS, "paths": dict((previous or {}).get("paths", {}))}
     for path in paths:
         per_set = {}
         for set_name, metrics in set_metrics.items():
@@ -126,7 +127,7 @@ def gate_record(paths, set_metrics: dict, deviations: dict) -> dict:
                                  "delta": round(reduced - reference, 2),
                                  "mean_box_deviation_px": round(deviations[path][set_name], 3)}
         passed = all(abs(v["delta"]) <= GATE_AUC_POINTS for v in per_set.values())
-        record["paths"][path] = {"passed": passed, "sets": per_set}
+        record["paths"][path] = {"passed": passed, "cpu": cpu_description(), "sets": per_set}
     return record
 
 
@@ -191,8 +192,9 @@ def main(argv=None) -> int:
     if args.gate:
         from dptracker_core.tracker.paths import gate_path
 
-        record = gate_record(args.gate, set_metrics, deviations)
         target = gate_path(next(iter(models.values())))
+        previous = json.loads(target.read_text()) if target.exists() else None
+        record = gate_record(args.gate, set_metrics, deviations, previous)
         target.write_text(json.dumps(record, indent=1) + "\n")
         print(json.dumps(record, indent=1))
         print(f"accuracy gate written to {target}")

@@ -175,13 +175,15 @@ class SegmentChain:
     def __call__(self, template_streams: dict, search: np.ndarray, record=None) -> tuple[dict, list[int]]:
         """The head's outputs and the gated blocks that ran."""
         state = self._step("stem", {**template_streams, "search": search}, record)
-        ran = []
+        ran, probabilities = [], None
         for position, index in enumerate(self.blocks):
             name = f"block_{index}"
-            fires = self.compiled["gates"]({TOKENS: state[TOKENS]})["probabilities"][0, position] > 0.5
-            if fires:
+            if probabilities is None:   # the tokens changed: the gates see a new sequence
+                probabilities = self.compiled["gates"]({TOKENS: state[TOKENS]})["probabilities"][0]
+            if probabilities[position] > 0.5:
                 ran.append(index)
                 state.update(self._step(name, state, record))
+                probabilities = None
             elif record is not None:
                 record(name, {k: state[k] for k in self.compiled[name].input_names})
         return self._step("head", state, record), ran
@@ -218,8 +220,10 @@ def compile_segments(core, exported: SegmentedExport, config: dict, models: dict
     return compiled("template"), SegmentChain(exported.blocks, {name: compiled(name) for name in exported.segments})
 
 
-# Segments that int8 quantizes: the gates stay fp32 (the decisions), the head too (box precision).
-QUANTIZED_SEGMENTS = ("stem", "block_")
+# Segments that int8 quantizes: the gated blocks. The gates stay fp32 (the decisions), the head too
+# (box precision), and the stem too: its prompters' convolutions ran slower in int8 than in fp32 on a
+# Xeon without VNNI (24.3 vs 22.6 ms), while a block ran 13 % faster (7.5 vs 8.7 ms).
+QUANTIZED_SEGMENTS = ("block_",)
 
 
 def export_segments_openvino(onnx_export: SegmentedExport, directory: str | os.PathLike,
