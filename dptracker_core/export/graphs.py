@@ -106,6 +106,18 @@ def quiet_exporter():
         logging.getLogger(name).setLevel(logging.ERROR)
 
 
+def export_template_graph(model: DPTracker, path: pathlib.Path) -> tuple[torch.Tensor, ...]:
+    """Write the template graph (crop -> token streams) as ONNX; returns its streams for a zero crop,
+    example inputs for the search graphs."""
+    size = model.config.template_size
+    template = torch.zeros(1, 3, size, size)
+    with torch.no_grad():
+        streams = TemplateGraph(model)(template)
+        torch.onnx.export(TemplateGraph(model).eval(), (template,), path, dynamo=True,
+                          input_names=["template"], output_names=stream_names(model), verbose=False)
+    return streams
+
+
 def export_onnx(model: DPTracker, directory: str | os.PathLike) -> ExportedModel:
     """Write ``template.onnx`` and ``search.onnx`` (dynamo exporter) for ``model``."""
     directory = pathlib.Path(directory)
@@ -113,14 +125,11 @@ def export_onnx(model: DPTracker, directory: str | os.PathLike) -> ExportedModel
     quiet_exporter()
     config = model.config
     model = model.eval()
-    template = torch.zeros(1, 3, config.template_size, config.template_size)
     search = torch.zeros(1, 3, config.search_size, config.search_size)
     names = stream_names(model)
     exported = ExportedModel(directory, ".onnx", tuple(names))
+    streams = export_template_graph(model, exported.template_path)
     with torch.no_grad():
-        streams = TemplateGraph(model)(template)
-        torch.onnx.export(TemplateGraph(model).eval(), (template,), exported.template_path, dynamo=True,
-                          input_names=["template"], output_names=names, verbose=False)
         torch.onnx.export(SearchGraph(model).eval(), (*streams, search), exported.search_path, dynamo=True,
                           input_names=[*names, "search"], output_names=list(OUTPUT_NAMES), verbose=False)
     exported.write_manifest(variant=config.name, pfi=config.pfi, pip=config.pip, dvp=config.dvp)

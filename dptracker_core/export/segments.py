@@ -26,18 +26,18 @@ from torch import nn
 from ..model import DPTracker, TokenStreams
 from ..model.gates import gate_probability
 from ..model.head import hann_window
-from .graphs import OUTPUT_NAMES, TemplateGraph, quiet_exporter, read_manifest, stream_names, write_manifest
+from .graphs import OUTPUT_NAMES, export_template_graph, quiet_exporter, read_manifest, stream_names, write_manifest
 
 # Prefixed: the exporter names internal values after ops ("view"), and a clash breaks the graph.
 SEQUENCE_STREAMS = ("seq_x", "seq_illu", "seq_view")
-TOKENS = SEQUENCE_STREAMS[0]
+TOKENS = SEQUENCE_STREAMS[0]     # the patch-token stream: what the gates and the head read
 NEXT = "_next"
 
 
 def _sequence_names(model: DPTracker, block=None) -> list[str]:
     """The streams a segment carries: all three with PFI (only ``x`` for a block without PFI)."""
     if not model.config.pfi or (block is not None and not block.has_pfi):
-        return [SEQUENCE_STREAMS[0]]
+        return [TOKENS]
     return list(SEQUENCE_STREAMS)
 
 
@@ -136,26 +136,23 @@ def export_segments_onnx(model: DPTracker, directory: str | os.PathLike) -> Segm
     model = model.eval()
     blocks = tuple(range(config.gated_from_block, config.depth))
     exported = SegmentedExport(directory, ".onnx", tuple(stream_names(model)), blocks)
-    template = torch.zeros(1, 3, config.template_size, config.template_size)
     search = torch.zeros(1, 3, config.search_size, config.search_size)
     sequence = _sequence_names(model)
+    streams = export_template_graph(model, exported.template_path)
     with torch.no_grad():
-        streams = TemplateGraph(model)(template)
-        torch.onnx.export(TemplateGraph(model).eval(), (template,), exported.template_path, dynamo=True,
-                          input_names=["template"], output_names=list(exported.streams), verbose=False)
         tokens = StemSegment(model)(*streams, search)
         torch.onnx.export(StemSegment(model).eval(), (*streams, search), exported.path("stem"), dynamo=True,
                           input_names=[*exported.streams, "search"], output_names=[n + NEXT for n in sequence],
                           verbose=False)
         torch.onnx.export(GatesSegment(model).eval(), (tokens[0],), exported.path("gates"), dynamo=True,
-                          input_names=[SEQUENCE_STREAMS[0]], output_names=["probabilities"], verbose=False)
+                          input_names=[TOKENS], output_names=["probabilities"], verbose=False)
         for index in blocks:
             names = _sequence_names(model, model.backbone.blocks[index])
             torch.onnx.export(BlockSegment(model, index).eval(), tuple(tokens[:len(names)]),
                               exported.path(f"block_{index}"), dynamo=True, input_names=names,
                               output_names=[n + NEXT for n in names], verbose=False)
         torch.onnx.export(HeadSegment(model).eval(), (tokens[0],), exported.path("head"), dynamo=True,
-                          input_names=[SEQUENCE_STREAMS[0]], output_names=list(OUTPUT_NAMES), verbose=False)
+                          input_names=[TOKENS], output_names=list(OUTPUT_NAMES), verbose=False)
     exported.write_manifest(variant=config.name)
     return exported
 
