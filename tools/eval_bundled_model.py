@@ -156,6 +156,10 @@ def main(argv=None) -> int:
                         help="also run the first checkpoint on these reduced-precision paths and on torch fp32, "
                              "and write <checkpoint>.gate.json (what backend auto reads)")
     args = parser.parse_args(argv)
+    from dptracker_core.tracker.paths import cpu_flags, has_native_bf16
+    if any(path.endswith(":bf16") for path in args.gate) and not has_native_bf16(cpu_flags()):
+        # OpenVINO would run fp32 here and the gate would record a pass that bf16 never earned.
+        parser.error("a bf16 gate needs a CPU with native bf16 (avx512_bf16 or amx_bf16); this one has none")
 
     from dptracker_core.eval.datasets import read_benchmark
     from dptracker_core.eval.report import markdown_table, write_report

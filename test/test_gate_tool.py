@@ -1,0 +1,46 @@
+"""tools/eval_bundled_model.py's accuracy gate: what it records, what it keeps, what it refuses."""
+import importlib.util
+import pathlib
+import sys
+
+import pytest
+
+from dptracker_core.tracker import paths
+
+TOOL = pathlib.Path(__file__).resolve().parent.parent / "tools" / "eval_bundled_model.py"
+
+
+@pytest.fixture(scope="module")
+def tool():
+    spec = importlib.util.spec_from_file_location("eval_bundled_model", TOOL)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module     # its dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+def _metrics(tool, reference: float, reduced: float, path: str) -> dict:
+    return {tool.gate_folder("torch:fp32"): {"success": reference}, tool.gate_folder(path): {"success": reduced}}
+
+
+def test_gate_passes_within_one_point_on_every_set_and_keeps_other_paths(tool):
+    previous = {"paths": {"openvino:bf16": {"passed": False, "cpu": "another CPU", "sets": {}}}}
+    sets = {"RealDay": _metrics(tool, 42.0, 41.2, "openvino:int8"),
+            "Distractor": _metrics(tool, 60.0, 58.9, "openvino:int8")}
+    deviations = {"openvino:int8": {"RealDay": 1.5, "Distractor": 2.5}}
+    record = tool.gate_record(["openvino:int8"], sets, deviations, previous)
+    assert record["paths"]["openvino:bf16"] == previous["paths"]["openvino:bf16"]
+    int8 = record["paths"]["openvino:int8"]
+    assert not int8["passed"]                           # Distractor lost 1.1 points
+    assert int8["sets"]["RealDay"]["delta"] == pytest.approx(-0.8)
+    assert int8["sets"]["Distractor"]["mean_box_deviation_px"] == 2.5
+    sets["Distractor"] = _metrics(tool, 60.0, 59.5, "openvino:int8")
+    assert tool.gate_record(["openvino:int8"], sets, deviations)["paths"]["openvino:int8"]["passed"]
+
+
+def test_a_bf16_gate_is_refused_on_a_cpu_without_native_bf16(tool, tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(paths, "cpu_flags", lambda: {"avx512f", "avx512_vnni"})
+    with pytest.raises(SystemExit) as exit_info:
+        tool.main(["--gate", "openvino:bf16", "--work", str(tmp_path)])
+    assert exit_info.value.code == 2 and "native bf16" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
