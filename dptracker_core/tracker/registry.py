@@ -20,7 +20,7 @@ def cache_root() -> pathlib.Path:
 
 
 def _export_code_versions() -> bytes:
-    """The source of everything an export depends on, and the versions of torch and the runtimes."""
+    """The source of everything an export depends on, and the versions of torch, the runtimes and NNCF."""
     from importlib import metadata
 
     package = pathlib.Path(__file__).resolve().parent.parent
@@ -29,7 +29,7 @@ def _export_code_versions() -> bytes:
                       *(package / "synthetic").glob("*.py"), package / "tracker" / "calibration.py",
                       package / "tracker" / "crop.py"])
     versions = []
-    for name in ("torch", "onnx", "onnxruntime", "openvino"):
+    for name in ("torch", "onnx", "onnxruntime", "openvino", "nncf"):
         try:
             versions.append(f"{name}={metadata.version(name)}")
         except metadata.PackageNotFoundError:
