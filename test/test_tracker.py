@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from dptracker_core.images import read_rgb
+from dptracker_core.model import CheckpointError, build_model, save_checkpoint
 from dptracker_core.tracker import (
     Tracker,
     TrackerConfig,
@@ -14,8 +15,10 @@ from dptracker_core.tracker import (
     TrackerNotInitializedError,
     TrackState,
     set_torch_threads,
+    stored_tracker_config,
 )
 from dptracker_core.tracker.crop import sample_target
+from dptracker_core.tracker.postprocess import damp_size
 
 from reference_data import reference_model, reference_path, run_sequence
 
@@ -153,3 +156,38 @@ def test_loading_a_tracker_leaves_the_process_thread_count_alone(tiny_checkpoint
         assert torch.get_num_threads() == before + 1
     finally:
         set_torch_threads(before)
+
+
+def test_damp_size_keeps_the_centre_and_interpolates_the_size_in_log_scale():
+    previous, box = [10.0, 20.0, 40.0, 10.0], [100.0, 50.0, 160.0, 40.0]
+    damped = damp_size(previous, box, 0.5)
+    np.testing.assert_allclose(damped[2:], [80.0, 20.0])             # sqrt(40 * 160), sqrt(10 * 40)
+    np.testing.assert_allclose([damped[0] + damped[2] / 2, damped[1] + damped[3] / 2], [180.0, 70.0])
+    np.testing.assert_allclose(damp_size(previous, box, 1.0), box)
+
+
+def test_size_update_rate_damps_the_networks_size_and_not_its_centre(reference_frames, reference_init_box):
+    model = reference_model("t")
+    official, damped = Tracker(model), Tracker(model, config=TrackerConfig(size_update_rate=0.25))
+    for tracker in (official, damped):
+        tracker.initialize(reference_frames[0], reference_init_box)
+    network, ours = np.array(official.track(reference_frames[1]).box), np.array(damped.track(reference_frames[1]).box)
+    np.testing.assert_allclose(ours[:2] + ours[2:] / 2, network[:2] + network[2:] / 2, atol=1e-9)
+    np.testing.assert_allclose(ours[2:], np.array(reference_init_box[2:]) ** 0.75 * network[2:] ** 0.25, rtol=1e-9)
+    assert not np.allclose(ours[2:], network[2:])
+    with pytest.raises(ValueError, match="size_update_rate"):
+        TrackerConfig(size_update_rate=0.0)
+
+
+def test_checkpoint_carries_its_tracker_settings(tmp_path, tiny_checkpoint):
+    assert Tracker.from_checkpoint(tiny_checkpoint, backend="torch").config == TrackerConfig()
+    path = tmp_path / "tuned.pth"
+    save_checkpoint(path, build_model("t", mine=False), tracker={"size_update_rate": 0.4})
+    assert Tracker.from_checkpoint(path, backend="torch").config.size_update_rate == 0.4
+    assert stored_tracker_config(path, lost_frames=7) == TrackerConfig(size_update_rate=0.4, lost_frames=7)
+    explicit = TrackerConfig(lost_score=0.1)
+    assert Tracker.from_checkpoint(path, backend="torch", config=explicit).config is explicit
+    for settings, reason in (({"size_rate": 0.4}, "not TrackerConfig fields"), ({"size_update_rate": 2}, "(0, 1]")):
+        save_checkpoint(path, build_model("t", mine=False), tracker=settings)
+        with pytest.raises(CheckpointError, match=reason.replace("(", r"\(").replace("]", r"\]")):
+            Tracker.from_checkpoint(path, backend="torch")

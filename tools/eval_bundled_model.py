@@ -33,6 +33,7 @@ HELD_OUT_OBJECTS = ("tuxpaint-stamps-default/usr/share/tuxpaint/stamps/vehicles/
                     "tuxpaint-stamps-default/usr/share/tuxpaint/stamps/people/**/*.png")
 REAL_SEEDS = range(500000, 500016)        # training draws seeds 0 .. 199999
 DISTRACTOR_SEEDS = range(700000, 700008)
+VALIDATION_SEEDS = range(600000, 600016)  # on the training sources: for choosing tracker settings
 
 
 @dataclass
@@ -54,17 +55,26 @@ def darken(frame: np.ndarray, seed: int) -> np.ndarray:
     return np.clip(dark + rng.normal(0, 4, frame.shape), 0, 255).astype(np.uint8)
 
 
-def real_sequences(image_root: Path, num_frames: int):
+def real_sequences(image_root: Path, num_frames: int, backgrounds, objects, seeds):
     from dptracker_core.data.real_scenes import ImageLibrary, SceneConfig, SceneSequence
-    library = ImageLibrary.from_patterns(image_root, HELD_OUT_BACKGROUNDS, HELD_OUT_OBJECTS)
+    library = ImageLibrary.from_patterns(image_root, backgrounds, objects)
     config = SceneConfig(num_frames=num_frames, light_levels=("day",), light_weights=(1.0,))
-    for seed in REAL_SEEDS:
+    for seed in seeds:
         scene = SceneSequence(library, config, seed)
         frames = [scene.frame(i) for i in range(num_frames)]
         kind = "cutout" if scene.target_is_cutout else "region"
         yield (ClipSequence(f"real_{seed}_{kind}", frames, scene.boxes),
                ClipSequence(f"real_{seed}_{kind}_night", [darken(f, seed * 1000 + i) for i, f in enumerate(frames)],
                             scene.boxes))
+
+
+def training_sources(config: Path = REPO / "config" / "train_bundled.yaml") -> tuple[list, list]:
+    """The bundled model's training backgrounds and cut-outs (its real_scenes options)."""
+    import yaml
+
+    datasets = yaml.safe_load(config.read_text())["data"]["datasets"]
+    options = next(d["options"] for d in datasets if d["name"] == "real_scenes")
+    return options["backgrounds"], options["objects"]
 
 
 def distractor_sequences(num_frames: int):
@@ -74,16 +84,27 @@ def distractor_sequences(num_frames: int):
         yield ClipSequence(f"distractor_{seed}", [scene.frame(i) for i in range(num_frames)], scene.boxes)
 
 
-def write_sets(work: Path, image_root: Path, num_frames: int) -> dict[str, Path]:
+def write_sets(work: Path, image_root: Path, num_frames: int, validation: bool = False) -> dict[str, Path]:
+    """The held-out sets, or with ``validation`` the sets that tracker settings are chosen on:
+    training sources under seeds that training never draws, by day and darkened (no Distractor set:
+    its generator stays unseen)."""
     from dptracker_core.synthetic import write_uavdark_layout
-    roots = {"RealDay": work / "RealDay", "RealNight": work / "RealNight", "Distractor": work / "Distractor"}
-    expected = {"RealDay": len(REAL_SEEDS), "RealNight": len(REAL_SEEDS), "Distractor": len(DISTRACTOR_SEEDS)}
+    if validation:
+        day, night = "ValDay", "ValNight"
+        real = real_sequences(image_root, num_frames, *training_sources(), VALIDATION_SEEDS)
+        expected = {day: len(VALIDATION_SEEDS), night: len(VALIDATION_SEEDS)}
+    else:
+        day, night = "RealDay", "RealNight"
+        real = real_sequences(image_root, num_frames, HELD_OUT_BACKGROUNDS, HELD_OUT_OBJECTS, REAL_SEEDS)
+        expected = {day: len(REAL_SEEDS), night: len(REAL_SEEDS), "Distractor": len(DISTRACTOR_SEEDS)}
+    roots = {name: work / name for name in expected}
     if all(len(list((roots[k] / "anno").glob("*.txt"))) == n for k, n in expected.items()):
         return roots
-    for day, night in real_sequences(image_root, num_frames):
-        write_uavdark_layout(roots["RealDay"], [day])
-        write_uavdark_layout(roots["RealNight"], [night])
-    write_uavdark_layout(roots["Distractor"], distractor_sequences(num_frames))
+    for day_sequence, night_sequence in real:
+        write_uavdark_layout(roots[day], [day_sequence])
+        write_uavdark_layout(roots[night], [night_sequence])
+    if not validation:
+        write_uavdark_layout(roots["Distractor"], distractor_sequences(num_frames))
     return roots
 
 
@@ -152,11 +173,19 @@ def main(argv=None) -> int:
     parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--baselines", nargs="*", choices=("csrt", "kcf", "static"), default=("csrt", "kcf", "static"))
+    parser.add_argument("--validation", action="store_true",
+                        help="run the validation sets (training sources, unseen seeds) instead of the held-out ones: "
+                             "for choosing tracker settings, never for reporting")
+    parser.add_argument("--tracker", nargs="*", default=(), metavar="FIELD=VALUE",
+                        help="TrackerConfig fields over the checkpoint's stored settings, e.g. size_update_rate=0.5")
     parser.add_argument("--gate", nargs="*", default=(), metavar="BACKEND:PRECISION",
                         help="also run the first checkpoint on these reduced-precision paths and on torch fp32, "
                              "and write <checkpoint>.gate.json (what backend auto reads)")
     args = parser.parse_args(argv)
+    import yaml
+
     from dptracker_core.tracker.paths import cpu_flags, has_native_bf16
+
     if any(path.endswith(":bf16") for path in args.gate) and not has_native_bf16(cpu_flags()):
         # OpenVINO would run fp32 here and the gate would record a pass that bf16 never earned.
         parser.error("a bf16 gate needs a CPU with native bf16 (avx512_bf16 or amx_bf16); this one has none")
@@ -165,7 +194,8 @@ def main(argv=None) -> int:
     from dptracker_core.eval.report import markdown_table, write_report
     from dptracker_core.eval.runner import CheckpointTrackerFactory, run_benchmark
 
-    roots = write_sets(args.work, args.image_root, args.frames)
+    settings = tuple((key, yaml.safe_load(value)) for key, value in (item.split("=", 1) for item in args.tracker))
+    roots = write_sets(args.work, args.image_root, args.frames, args.validation)
     models = dict(item.split("=", 1) if "=" in item else (Path(item).stem, item) for item in args.checkpoint)
     summary, set_metrics, deviations = [], {}, {}
     for set_name, root in roots.items():
@@ -174,14 +204,15 @@ def main(argv=None) -> int:
         folders = []
         for name, checkpoint in models.items():
             folders.append(results / name)
-            run_benchmark(sequences, CheckpointTrackerFactory(checkpoint, "t"), folders[-1], args.workers,
+            run_benchmark(sequences, CheckpointTrackerFactory(checkpoint, "t", tracker_settings=settings), folders[-1], args.workers,
                           description=f"{set_name} {name}")
         if args.gate:
             gated_checkpoint = next(iter(models.values()))
             for path in ("torch:fp32", *args.gate):
                 backend, precision = path.split(":")
                 folders.append(results / gate_folder(path))
-                run_benchmark(sequences, CheckpointTrackerFactory(gated_checkpoint, "t", backend, "cpu", precision),
+                run_benchmark(sequences, CheckpointTrackerFactory(gated_checkpoint, "t", backend, "cpu", precision,
+                                                                      settings),
                               folders[-1], args.workers, description=f"{set_name} {path}")
             for path in args.gate:
                 deviations.setdefault(path, {})[set_name] = mean_box_deviation(

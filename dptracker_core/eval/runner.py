@@ -32,12 +32,14 @@ class CheckpointTrackerFactory:
     backend: str = "auto"
     device: str = "cpu"
     precision: str = "auto"
+    tracker_settings: tuple[tuple[str, object], ...] = ()   # TrackerConfig fields over the stored ones
 
     def __call__(self):
-        from dptracker_core.tracker import Tracker
+        from dptracker_core.tracker import Tracker, stored_tracker_config
 
         return Tracker.from_checkpoint(self.checkpoint, variant=self.variant, backend=self.backend,
-                                       device=self.device, precision=self.precision)
+                                       device=self.device, precision=self.precision,
+                                       config=stored_tracker_config(self.checkpoint, **dict(self.tracker_settings)))
 
 
 def track_sequence(tracker, sequence):

@@ -8,6 +8,7 @@ from .tracker import (
     TrackResult,
     TrackState,
     set_torch_threads,
+    stored_tracker_config,
 )
 
 __all__ = [
@@ -20,4 +21,5 @@ __all__ = [
     "TrackerInputError",
     "TrackerNotInitializedError",
     "set_torch_threads",
+    "stored_tracker_config",
 ]

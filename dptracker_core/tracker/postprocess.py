@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 from ..model.head import hann_window
 
-__all__ = ["clip_box", "hann_window", "map_box_back"]
+__all__ = ["clip_box", "damp_size", "hann_window", "map_box_back"]
 
 
 def map_box_back(previous: Sequence[float], pred_box: Sequence[float], search_size: int,
@@ -38,3 +38,12 @@ def clip_box(box: Sequence[float], height: int, width: int, margin: int = 10) ->
     y1 = min(max(0, y1), height - margin)
     y2 = min(max(margin, y2), height)
     return [x1, y1, max(margin, x2 - x1), max(margin, y2 - y1)]
+
+
+def damp_size(previous: Sequence[float], box: Sequence[float], rate: float) -> list[float]:
+    """``box`` with its centre, its width and height moved only ``rate`` of the way (in log scale)
+    from ``previous``'s: SiamFC's scale damping, not part of the official tracker (rate 1 = ``box``)."""
+    x, y, w, h = box
+    width = previous[2] ** (1.0 - rate) * w ** rate
+    height = previous[3] ** (1.0 - rate) * h ** rate
+    return [x + 0.5 * (w - width), y + 0.5 * (h - height), width, height]

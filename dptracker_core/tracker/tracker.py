@@ -12,18 +12,18 @@ import dataclasses
 import enum
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import cv2
 import numpy as np
 import torch
 
-from ..model import DPTracker, build_model, load_checkpoint
+from ..model import CheckpointError, DPTracker, build_model, load_checkpoint, read_checkpoint
 from ..model.config import PATCH_SIZE, SEARCH_FACTOR, SEARCH_SIZE, TEMPLATE_FACTOR, TEMPLATE_SIZE
 from .backends import InferenceBackend, TorchBackend
 from .crop import normalize, sample_target
 from .paths import InferencePath, choose_path
-from .postprocess import clip_box, hann_window, map_box_back
+from .postprocess import clip_box, damp_size, hann_window, map_box_back
 from .registry import create_backend
 
 
@@ -59,6 +59,36 @@ class TrackerConfig:
     # a region ``recovery_factor`` times larger.
     recovery: bool = False
     recovery_factor: float = 2.0
+    # 1 = the official boxes: the network's size every frame. Below 1 the size moves only that share
+    # of the way to the network's (geometrically; ``postprocess.damp_size``), for weights whose size
+    # branch is noisy: a size that runs away widens the search crop until the target is lost in it.
+    size_update_rate: float = 1.0
+
+    def __post_init__(self):
+        if not 0.0 < self.size_update_rate <= 1.0:
+            raise ValueError(f"size_update_rate must be in (0, 1], got {self.size_update_rate}")
+
+
+# The checkpoint entry with the tracker settings its weights were validated with ({field: value}).
+TRACKER_SETTINGS_KEY = "tracker"
+
+
+def _stored_config(checkpoint: object, path: str | os.PathLike, **overrides) -> TrackerConfig:
+    settings = checkpoint.get(TRACKER_SETTINGS_KEY, {}) if isinstance(checkpoint, Mapping) else {}
+    known = {field.name for field in dataclasses.fields(TrackerConfig)}
+    if not isinstance(settings, Mapping) or set(settings) - known:
+        raise CheckpointError(f"{os.fspath(path)}: tracker settings {settings!r} are not TrackerConfig fields "
+                              f"({', '.join(sorted(known))})")
+    try:
+        return TrackerConfig(**{**settings, **overrides})
+    except (TypeError, ValueError) as error:
+        raise CheckpointError(f"{os.fspath(path)}: tracker settings: {error}") from None
+
+
+def stored_tracker_config(path: str | os.PathLike, **overrides) -> TrackerConfig:
+    """The tracker settings saved with the weights at ``path`` (defaults where it has none; the
+    official checkpoints have none), with ``overrides`` on top."""
+    return _stored_config(read_checkpoint(path), path, **overrides)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -130,8 +160,10 @@ class Tracker:
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, variant: str = "t", backend: str = "auto",
                         device: str = "cpu", precision: str = "auto", num_threads: int | None = 1,
-                        **kwargs) -> Tracker:
+                        config: TrackerConfig | None = None, **kwargs) -> Tracker:
         """Build the network, load ``path`` and wrap it in the named backend.
+
+        ``config`` defaults to the tracker settings stored with the weights (``stored_tracker_config``).
 
         ``auto`` backend/precision: the fastest path that passed the accuracy gate for these
         weights on this CPU (``tracker.paths``); the choice and its reason are ``tracker.path``.
@@ -139,10 +171,11 @@ class Tracker:
         runs on torch's process-wide setting, which this leaves alone (see ``set_torch_threads``).
         """
         model = build_model(variant, mine=False)
-        load_checkpoint(model, path)
+        checkpoint = load_checkpoint(model, path)
+        config = config or _stored_config(checkpoint, path)
         chosen = choose_path(path, backend, precision, device)
         tracker = cls(backend=create_backend(chosen.backend, model, device=device, precision=chosen.precision,
-                                             num_threads=num_threads), **kwargs)
+                                             num_threads=num_threads), config=config, **kwargs)
         tracker.path = chosen
         return tracker
 
@@ -190,8 +223,10 @@ class Tracker:
         peak = self.backend.predict(self._template, self.network_input(crop.patch, color), self._ce_mask)
         response = self.window * peak.score_map
         pred_box = (peak.box.view(-1, 4).mean(dim=0) * self.config.search_size / crop.resize_factor).tolist()
-        self.state = clip_box(map_box_back(self.state, pred_box, self.config.search_size, crop.resize_factor),
-                              height, width, margin=self.config.clip_margin)
+        box = map_box_back(self.state, pred_box, self.config.search_size, crop.resize_factor)
+        if self.config.size_update_rate < 1.0:
+            box = damp_size(self.state, box, self.config.size_update_rate)
+        self.state = clip_box(box, height, width, margin=self.config.clip_margin)
         score = float(response.max())
         self._update_state(score)
         return TrackResult(tuple(self.state), score, self.track_state)

@@ -55,6 +55,7 @@ from ..data.pairs import SamplingConfig, TrackingPairDataset, worker_seed
 from ..data.registry import build_dataset
 from ..model import build_model, load_checkpoint, save_checkpoint
 from ..model.checkpoint import read_checkpoint
+from ..tracker.tracker import TRACKER_SETTINGS_KEY
 from .config import Config
 from .losses import TrackingLoss
 
@@ -592,14 +593,17 @@ class Trainer:
 
 
 def export_inference_weights(checkpoint: str | os.PathLike, output: str | os.PathLike, variant: str = "t",
-                             dtype: torch.dtype = torch.float16) -> dict:
+                             dtype: torch.dtype = torch.float16, tracker: dict | None = None) -> dict:
     """A training checkpoint -> an inference file: {'net': state dict without the MINE network, in
-    `dtype`}, loadable with load_checkpoint(build_model(variant, mine=False), output)."""
+    `dtype`}, loadable with load_checkpoint(build_model(variant, mine=False), output). ``tracker``:
+    TrackerConfig fields the weights were validated with, stored for ``Tracker.from_checkpoint``."""
     state = read_checkpoint(checkpoint)
     net = build_model(variant, mine=False)
     load_checkpoint(net, checkpoint)   # strict: drops global_stat_x.*, checks every other key
     weights = {k: (v.to(dtype) if v.is_floating_point() else v) for k, v in net.state_dict().items()}
     meta = {k: state[k] for k in ("epoch", "iteration", "global_step", "net_type", "mode") if k in state}
+    if tracker:
+        meta[TRACKER_SETTINGS_KEY] = dict(tracker)
     holder = nn.Module()
     holder.state_dict = lambda: weights   # save_checkpoint writes holder.state_dict()
     save_checkpoint(output, holder, **meta)
