@@ -60,6 +60,19 @@ def tiny_checkpoint(tmp_path_factory):
 
 
 @pytest.fixture(scope='session')
+def tuned_checkpoint(tmp_path_factory):
+    """The random T weights with tracker settings stored beside them, as the bundled model has."""
+    import torch
+
+    from dptracker_core.model import build_model, save_checkpoint
+
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp('checkpoint') / 'dptracker_t_tuned.pth'
+    save_checkpoint(path, build_model('t', mine=False), tracker={'size_update_rate': 0.3})
+    return path
+
+
+@pytest.fixture(scope='session')
 def reference_frames():
     """The frames of the official code's reference sequence, RGB."""
     from dptracker_core.images import read_rgb

@@ -7,8 +7,7 @@ import pytest
 
 from dptracker_core.box_files import read_boxes
 from dptracker_core.geometry import cle
-from dptracker_core.model import build_model, load_checkpoint
-from dptracker_core.tracker import Tracker
+from dptracker_core.tracker import Tracker, TrackerConfig
 from dptracker_ros.bag_report import read_bag
 from dptracker_ros.demo import read_clip
 
@@ -21,8 +20,8 @@ def run_demo(venv_python, *args, timeout=240):
 
 
 @pytest.mark.slow
-def test_demo_matches_the_tracker_run_directly(venv_python, tiny_checkpoint, tmp_path):
-    checkpoint = tiny_checkpoint
+def test_demo_matches_the_tracker_run_directly(venv_python, tuned_checkpoint, tmp_path):
+    checkpoint = tuned_checkpoint   # with stored tracker settings: the node must apply them too
     out = tmp_path / "demo"
     # The torch path, as the direct run below (the default path exports graphs first: slower here), at a
     # rate that a busy two-core machine keeps up with: the node drops frames it cannot track in time.
@@ -40,9 +39,8 @@ def test_demo_matches_the_tracker_run_directly(venv_python, tiny_checkpoint, tmp
     assert len(tracked) == summary["frames_tracked"] >= 15
     frames = read_clip(out / "clip")
     truth = read_boxes(out / "clip" / "groundtruth.txt")
-    model = build_model("t", mine=False)
-    load_checkpoint(model, checkpoint)
-    tracker = Tracker(model)
+    tracker = Tracker.from_checkpoint(checkpoint, backend="torch")
+    assert tracker.config != TrackerConfig()
     tracker.initialize(frames[0], truth[0])
     direct = np.array([tracker.track(frames[index]).box for index, _ in tracked])
     np.testing.assert_allclose(np.array([box for _, box in tracked]), direct, rtol=0, atol=1e-3)
