@@ -37,9 +37,10 @@ class CheckpointTrackerFactory:
     def __call__(self):
         from dptracker_core.tracker import Tracker, stored_tracker_config
 
+        # Without overrides from_checkpoint applies the stored settings itself: no second read of the file.
+        config = stored_tracker_config(self.checkpoint, **dict(self.tracker_settings)) if self.tracker_settings else None
         return Tracker.from_checkpoint(self.checkpoint, variant=self.variant, backend=self.backend,
-                                       device=self.device, precision=self.precision,
-                                       config=stored_tracker_config(self.checkpoint, **dict(self.tracker_settings)))
+                                       device=self.device, precision=self.precision, config=config)
 
 
 def track_sequence(tracker, sequence):
