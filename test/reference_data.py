@@ -1,7 +1,8 @@
-"""Access to the official-code reference outputs in ``../shared/reference``.
+"""Access to the official-code reference outputs in ``test/data/reference`` (see its PROVENANCE.md).
 
 The weights are rebuilt from the manifest with the documented fill rule, so the
-checks run on any reference case of the same format.
+checks run on any reference case of the same format: ``DPTRACKER_REFERENCE`` names
+another folder of that format.
 """
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ import numpy as np
 import torch
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
-REFERENCE = pathlib.Path(os.environ.get("DPTRACKER_REFERENCE", REPO.parent / "shared" / "reference"))
+REFERENCE = pathlib.Path(os.environ.get("DPTRACKER_REFERENCE", REPO / "test" / "data" / "reference"))
 
 
 def reference_path(*parts: str) -> pathlib.Path:
