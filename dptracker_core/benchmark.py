@@ -150,9 +150,9 @@ def _run_config(spec: str, directory: str, checkpoints: dict, threads: int, queu
 
 def _forward_error(tracker, image, box, checkpoint, variant) -> float:
     """Largest difference of the head maps from torch fp32 on the first search crop."""
+    from .crop import sample_target
     from .model import build_model, load_checkpoint
     from .tracker.backends import TorchBackend
-    from .tracker.crop import sample_target
 
     model = build_model(variant, mine=False)
     load_checkpoint(model, checkpoint)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from dptracker_core.crop import IMAGENET_MEAN, IMAGENET_STD, sample_target
 from dptracker_core.data.datasets import SequenceInfo, SyntheticNightDataset, TrackingDataset
 from dptracker_core.data.pairs import (
     CropConfig,
@@ -21,7 +22,6 @@ from dptracker_core.data.pairs import (
 )
 from dptracker_core.synthetic import NightSequenceConfig
 from dptracker_core.tracker import TrackerConfig
-from dptracker_core.tracker.crop import IMAGENET_MEAN, IMAGENET_STD, sample_target
 
 NO_RANDOM_AUGMENTATION = ProcessingConfig(
     template=CropConfig(factor=2.0, size=128, center_jitter=0.0, scale_jitter=0.0),

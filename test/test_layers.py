@@ -12,7 +12,7 @@ CORE = Path(__file__).resolve().parent.parent / "dptracker_core"
 # Bottom first. A part may import the parts of lower layers only; parts of one layer are siblings that
 # do not import each other (evaluation and training data are independent).
 LAYERS = [
-    {"geometry", "box_files", "images", "assets"},
+    {"environment", "geometry", "box_files", "images", "crop", "assets"},
     {"synthetic", "baselines"},
     {"model"},
     {"export"},      # graphs of the model; the tracker's ONNX/OpenVINO backends run them
@@ -60,6 +60,43 @@ def test_imports_point_down(path):
         if not module.startswith("dptracker_core.") or part_of(module) == own:
             continue
         assert LAYER_OF[part_of(module)] < LAYER_OF[own], f"{path.relative_to(CORE)} ({own}) imports {module}"
+
+
+def module_file(module: str) -> Path | None:
+    """The file of a dptracker_core module or package (its ``__init__``), or None for a name inside one."""
+    base = CORE.parent.joinpath(*module.split("."))
+    for candidate in (base.with_suffix(".py"), base / "__init__.py"):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def test_no_import_circles_inside_the_package():
+    """No chain of imports, at any depth of a file (lazy ones too), leads a module back to itself."""
+    graph = {path: {target for module in imported_modules(path) if module.startswith("dptracker_core.")
+                    and (target := module_file(module)) is not None and target != path}
+             for path in CORE.rglob("*.py")}
+    # A package's __init__ re-exports its modules, so an edge into it reaches every module it imports;
+    # a circle must be closed by a module that is not only re-exported.
+    visiting, done, circles = [], set(), []
+
+    def visit(path):
+        if path in done:
+            return
+        if path in visiting:
+            circle = visiting[visiting.index(path):] + [path]
+            if not all(p.name == "__init__.py" for p in circle[:-1]):
+                circles.append(" -> ".join(str(p.relative_to(CORE)) for p in circle))
+            return
+        visiting.append(path)
+        for target in sorted(graph[path]):
+            visit(target)
+        visiting.pop()
+        done.add(path)
+
+    for path in sorted(graph):
+        visit(path)
+    assert not circles, "import circles:\n" + "\n".join(circles)
 
 
 def test_core_has_no_ros_imports():

@@ -5,11 +5,11 @@ import openvino as ov
 import pytest
 import torch
 
+from dptracker_core.export.calibration import calibration_pairs
 from dptracker_core.export.segments import export_segments_onnx, export_segments_openvino
 from dptracker_core.model import build_model
 from dptracker_core.tracker import Tracker
 from dptracker_core.tracker.backends import OpenVinoSegmentedBackend
-from dptracker_core.tracker.calibration import calibration_pairs
 from dptracker_core.tracker.registry import create_backend
 
 from reference_data import reference_model, run_sequence

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from dptracker_core.crop import sample_target
 from dptracker_core.images import read_rgb
 from dptracker_core.model import CheckpointError, build_model, save_checkpoint
 from dptracker_core.tracker import (
@@ -17,7 +18,6 @@ from dptracker_core.tracker import (
     set_torch_threads,
     stored_tracker_config,
 )
-from dptracker_core.tracker.crop import sample_target
 from dptracker_core.tracker.postprocess import damp_size
 
 from reference_data import reference_model, reference_path, run_sequence

@@ -22,8 +22,8 @@ import cv2
 import numpy as np
 import torch
 
+from ..crop import normalize
 from ..model.config import PATCH_SIZE, SEARCH_FACTOR, SEARCH_SIZE, TEMPLATE_FACTOR, TEMPLATE_SIZE
-from ..tracker.crop import normalize
 from .datasets import TrackingDataset
 
 
@@ -92,7 +92,7 @@ def crop_around(image: np.ndarray, box: np.ndarray, factor: float, size: int) ->
 
     Returns the crop, its origin (x1, y1) in the image and the resize factor; a point p of the
     image lands at (p - origin) * factor in the crop (continuous pixel-corner coordinates).
-    The tracker's crop (``tracker.crop.sample_target``) of the same box has the same square, origin
+    The tracker's crop (``crop.sample_target``) of the same box has the same square, origin
     and factor; one affine warp here does crop, padding and resize in one pass, so pixel values
     agree up to interpolation rounding, and this crop also reads the image's last row and column,
     which the official crop drops at the right/bottom border (test_data_pairs checks both).
