@@ -8,7 +8,7 @@ dptracker:
     backend: "auto"                 # auto (fastest gated path for this CPU), torch, onnxruntime or openvino
     device: "cpu"
     precision: "auto"               # auto, fp32, fp16 or bf16
-    num_threads: 1                  # inference threads; leave a core to ROS
+    num_threads: "auto"             # inference threads: auto (CPUs up to 2, one left to ROS beyond) or a count
     score_threshold: 0.25           # LOST after lost_frames frames below this score
     found_score_threshold: 0.4      # TRACKING again at a frame scoring at least this
     lost_frames: 3

@@ -32,6 +32,7 @@ from .statistics import BoxError, GroundTruthMatcher, Prediction, TrackStatistic
 
 # diagnostic_msgs/DiagnosticStatus levels, as plain numbers so the core stays free of ROS.
 OK, WARN, ERROR = 0, 1, 2
+INFO = OK     # a log line that is no problem
 INPUT_ERROR_HOLD_S = 5.0        # health stays ERROR this long after a bad frame or a worker failure
 LOG_REPEAT_S = 30.0             # the same error message is logged at most this often
 TIME_BASE_JUMP_NS = 1_000_000_000   # stamps further back than this start a new time base (bag loop, restart)
@@ -238,6 +239,10 @@ class TrackingCore:
         if match is not None:
             self._measured(*match)
 
+    def inference_path(self):
+        """The tracker's inference path now (it changes once the background export is adopted)."""
+        return self.tracker.path
+
     def health(self) -> Health:
         """Level, message and key values for /diagnostics."""
         summary = self.stats.summary()
@@ -279,6 +284,7 @@ class TrackingCore:
             if superseded:
                 request.answer(InitAnswer(False, "superseded by a newer initialize request", 0))
                 continue
+            self._adopt_prepared_backend()
             try:
                 if isinstance(request, _Initialize):
                     self._initialize(request)
@@ -288,6 +294,18 @@ class TrackingCore:
                     self._process(frame)
             except Exception as error:  # noqa: BLE001 -- a bug or a backend failure: say so, end the track, keep serving
                 self._worker_failed(error, request)
+
+    def _adopt_prepared_backend(self) -> None:
+        """Between two items: the backend exported in the background, once ready (the track goes on)."""
+        previous = self.tracker.path
+        try:
+            path = self.tracker.switch_to_prepared_backend()
+        except Exception as error:  # noqa: BLE001 -- any export failure: keep tracking on the current path
+            self.tracker.path = dataclasses.replace(previous, reason=f"the export failed: {error}")
+            self._log(ERROR, f"inference path stays {previous}: the export failed: {error}")
+            return
+        if path is not None:
+            self._log(INFO, f"inference path switched from {previous} to {path} between frames: {path.reason}")
 
     def _worker_failed(self, error: Exception, request) -> None:
         reason = f"worker error, track ended: {type(error).__name__}: {error}"

@@ -16,6 +16,8 @@ no ROS. Callbacks only hand messages to it; the worker publishes through the
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import fnmatch
 import signal
 import sys
 import time
@@ -24,9 +26,11 @@ from pathlib import Path
 
 import cv2
 import rclpy
+import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from lifecycle_msgs.msg import State
 from rcl_interfaces.msg import SetParametersResult
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -39,7 +43,7 @@ from std_srvs.srv import Trigger
 
 from dptracker_core.assets import bundled_checkpoint
 from dptracker_core.tracker import Tracker, set_torch_threads
-from dptracker_core.tracker.paths import InferencePath
+from dptracker_core.tracker.paths import inference_threads
 from dptracker_interfaces.msg import Track, TrackError
 from dptracker_interfaces.srv import InitTrack
 
@@ -59,6 +63,8 @@ RELIABLE_IMAGE_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
 DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 # Requests beyond the depth would be dropped unanswered; a ground station may send bursts.
 SERVICE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+NO_FRAME_WARN_S = 3.0   # active without a frame this long: /diagnostics names the topic and the ones that exist
+IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 
 
 class StartupError(RuntimeError):
@@ -66,9 +72,9 @@ class StartupError(RuntimeError):
 
 
 def one_line(error: Exception) -> str:
-    """The reason of ``error`` in one line (library errors may carry a traceback-like text)."""
+    """The whole reason of ``error`` on one line (a checkpoint mismatch lists its keys on several)."""
     lines = [line.strip() for line in str(error).strip().splitlines() if line.strip()]
-    text = lines[0] if lines else type(error).__name__
+    text = "; ".join(lines) if lines else type(error).__name__
     known = (StartupError, ParameterException, ValueError, RuntimeError, OSError)
     return text if isinstance(error, known) else f"{type(error).__name__}: {text}"
 
@@ -105,10 +111,48 @@ def draw_track(image, color: str, track: Track):
     return canvas
 
 
+def params_files(argv: list[str]) -> list[str]:
+    """The ``--params-file`` arguments among the ROS arguments of ``argv``."""
+    files, in_ros_args = [], False
+    for index, arg in enumerate(argv):
+        if arg == "--ros-args":
+            in_ros_args = True
+        elif arg == "--":
+            in_ros_args = False
+        elif in_ros_args and arg == "--params-file" and index + 1 < len(argv):
+            files.append(argv[index + 1])
+    return files
+
+
+def params_file_error(path: str) -> str | None:
+    """Why ``path`` cannot be a parameters file, or None (rcl would raise a traceback instead)."""
+    try:
+        yaml.safe_load(Path(path).read_text())
+    except OSError as error:
+        return f"params file {path}: {error.strerror}"
+    except yaml.YAMLError as error:
+        return f"params file {path} is not YAML: {one_line(error)}"
+    return None
+
+
+def params_file_sections(path: str, node_name: str) -> tuple[list[str], list[str]]:
+    """The node sections of a parameters file that apply to ``node_name`` (fully qualified), and all of them."""
+    try:
+        content = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError):
+        return [], []
+    sections = [str(key) for key in content] if isinstance(content, dict) else []
+    # rcl's node patterns: names are absolute ('dptracker' is '/dptracker'), '*' and '**' are wildcards.
+    applying = [key for key in sections
+                if fnmatch.fnmatchcase(node_name, ("" if key.startswith("/") else "/") + key.replace("**", "*"))]
+    return applying, sections
+
+
 class TrackerNode(LifecycleNode):
-    def __init__(self, **kwargs):
+    def __init__(self, params_files: tuple[str, ...] = (), **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         self.declare_parameters("", [(spec.name, spec.default, spec.descriptor()) for spec in PARAMETERS])
+        self._warn_misdirected_parameters(params_files)
         self._params = {spec.name: self.get_parameter(spec.name).value for spec in PARAMETERS}
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
@@ -120,9 +164,10 @@ class TrackerNode(LifecycleNode):
         self.recorder: BagRecorder | None = None
         self.recording_error: str | None = None
         self.configure_error: str | None = None
-        self.inference_path: InferencePath | None = None    # what configure chose (backend auto)
         self.log_configure_error = True     # main() prints it instead when autostart fails
         self._active = False
+        self._last_frame_at = 0.0            # time.monotonic() of activation or of the last frame
+        self._silence_logged = False
         self._subscriptions_live: list = []
         self._publishers_live: list = []
 
@@ -136,8 +181,46 @@ class TrackerNode(LifecycleNode):
                             callback_group=services)
         self.create_service(Trigger, "~/stop", self._on_stop, qos_profile=SERVICE_QOS, callback_group=services)
         self._answered = self.create_guard_condition(lambda: None, callback_group=MutuallyExclusiveCallbackGroup())
+        self._service_change_state.callback = self._refusing_invalid_transitions(self._service_change_state.callback)
+
+    def _refusing_invalid_transitions(self, change_state: Callable) -> Callable:
+        """``~/change_state`` that answers a transition the current state lacks with success false.
+
+        rclpy 7.1 (Jazzy) raises inside the service callback instead, which ends the process
+        (rclpy issue 1209; fixed upstream after the version pinned here)."""
+        def guarded(request, response):
+            transition = request.transition
+            available = {t[0]: t[1] for t in self._state_machine.available_transitions}
+            valid = transition.label in available.values() if transition.label else transition.id in available
+            if valid:
+                return change_state(request, response)
+            asked = f"'{transition.label}'" if transition.label else f"id {transition.id}"
+            self.get_logger().warning(
+                f"refused lifecycle transition {asked}: not available in state '{self.lifecycle_state()[1]}' "
+                f"(available: {', '.join(f'{label} ({tid})' for tid, label in available.items()) or 'none'})")
+            response.success = False
+            return response
+        return guarded
 
     # parameters -------------------------------------------------------------------
+
+    def _warn_misdirected_parameters(self, params_files: tuple[str, ...]) -> None:
+        """Parameters set for this node that it does not have, and params files with no section for it."""
+        declared = set(self._parameters)
+        unknown = sorted(name for name in self._parameter_overrides
+                         if name not in declared and not name.startswith("qos_overrides."))
+        for name in unknown:
+            close = difflib.get_close_matches(name, sorted(declared), n=1)
+            self.get_logger().warning(f"unknown parameter '{name}' ignored"
+                                      + (f"; did you mean '{close[0]}'?" if close else ""))
+        node_name = self.get_fully_qualified_name()
+        for path in params_files:
+            applying, sections = params_file_sections(path, node_name)
+            if not applying:
+                self.get_logger().warning(
+                    f"params file {path} sets nothing for node {node_name}: its sections are "
+                    f"{', '.join(sections) or 'none'} (the section is the node's name, e.g. '{NODE_NAME}:' "
+                    f"or '/**:')")
 
     def _settings(self) -> core.Settings:
         return core.Settings(
@@ -180,12 +263,12 @@ class TrackerNode(LifecycleNode):
         if (reason := threshold_error(params)) is not None:
             raise StartupError(reason)
         checkpoint = resolve_checkpoint(params["checkpoint"], params["variant"])
-        # The node owns its process: its inference threads are set here, once (default one thread).
-        set_torch_threads(params["num_threads"])
+        # The node owns its process: torch's process-wide threads are set here, once (also for the
+        # torch path that tracks while the chosen path's graphs are exported).
+        set_torch_threads(inference_threads(params["num_threads"], "torch"))
         tracker = Tracker.from_checkpoint(
             checkpoint, variant=params["variant"], backend=params["backend"], device=params["device"],
-            precision=params["precision"], num_threads=params["num_threads"])
-        self.inference_path = tracker.path
+            precision=params["precision"], num_threads=params["num_threads"], export_in_background=True)
         self._stored_tracker_config = tracker.config   # the checkpoint's settings; parameters go on top
         self.get_logger().info(f"loaded {checkpoint} (DPTracker-{params['variant'].upper()} on {params['device']}); "
                                f"inference path {tracker.path}: {tracker.path.reason}")
@@ -211,6 +294,7 @@ class TrackerNode(LifecycleNode):
         self._subscriptions_live.append(
             self.create_subscription(Track, "~/ground_truth", self._on_ground_truth, GROUND_TRUTH_QOS))
         self._active = True
+        self._last_frame_at, self._silence_logged = time.monotonic(), False
         self.get_logger().info(f"tracking {self.image_topic}"
                                + (f" and {self.compressed_topic}" if self._params["subscribe_compressed"] else "")
                                + f"; publishing {self.track_publisher.topic_name}")
@@ -246,7 +330,6 @@ class TrackerNode(LifecycleNode):
         if self.tracking is not None:
             self.tracking.close()
             self.tracking = None
-        self.inference_path = None
         if self.recorder is not None:
             self.recorder.close()
             if self.recorder.error:
@@ -276,6 +359,7 @@ class TrackerNode(LifecycleNode):
     # executor callbacks: hand over, nothing more -------------------------------------
 
     def _on_image(self, msg: Image | CompressedImage) -> None:
+        self._last_frame_at = time.monotonic()
         self.tracking.frame_received(
             core.ReceivedFrame(stamp_to_ns(msg.header.stamp), msg, len(msg.data), time.monotonic()))
         if self.recorder is not None and self._params["record_images"]:
@@ -336,13 +420,15 @@ class TrackerNode(LifecycleNode):
             health = self.tracking.health()
             level, values = health.level, health.values
             message = health.message if self._active else f"{label}; {health.message}"
+        if (silence := self._silence()) is not None:
+            level, message = max(level, core.WARN), f"{message}; {silence}"
         recording_error = self.recording_error or (self.recorder.error if self.recorder else None)
         if recording_error:
             level = max(level, core.WARN)
             message += f"; not recording: {recording_error}"
-        if self.inference_path is not None:
-            values = {**values, "inference_path": str(self.inference_path),
-                      "inference_path_reason": self.inference_path.reason}
+        if self.tracking is not None:
+            path = self.tracking.inference_path()
+            values = {**values, "inference_path": str(path), "inference_path_reason": path.reason}
         values = {"lifecycle_state": label, **values,
                   "recording": (str(self.recorder.path) if self.recorder and not recording_error
                                 else recording_error or "off")}
@@ -357,6 +443,23 @@ class TrackerNode(LifecycleNode):
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
         self.diagnostics_publisher.publish(array)
+
+    def _silence(self) -> str | None:
+        """While active: why no frame came for NO_FRAME_WARN_S, naming the topic and the image topics there are."""
+        silent_s = time.monotonic() - self._last_frame_at
+        if not self._active or silent_s < NO_FRAME_WARN_S:
+            self._silence_logged = False
+            return None
+        listening = [self.image_topic] + ([self.compressed_topic] if self._params["subscribe_compressed"] else [])
+        own = f"{self.get_fully_qualified_name()}/"
+        existing = sorted(name for name, types in self.get_topic_names_and_types()
+                          if set(types) & set(IMAGE_TYPES) and name not in listening and not name.startswith(own))
+        reason = (f"no image on {' or '.join(listening)} for {silent_s:.0f} s; image topics in the graph: "
+                  + (", ".join(existing) + " (remap with -r image:=TOPIC)" if existing else "none"))
+        if not self._silence_logged:
+            self._silence_logged = True
+            self.get_logger().warning(reason)
+        return reason
 
     # core.Outputs: called on the worker thread -----------------------------------------
 
@@ -398,11 +501,20 @@ def _interrupt(signum, frame) -> None:
 
 
 def main(args=None) -> int:
+    files = params_files(sys.argv if args is None else args)
+    for path in files:
+        if (reason := params_file_error(path)) is not None:
+            print(f"{NODE_NAME}: error: {reason}", file=sys.stderr)
+            return 1
     # rclpy's own handlers would invalidate the context under the running worker; ours stop it first.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except RCLError as error:   # a malformed ROS argument
+        print(f"{NODE_NAME}: error: {one_line(error).removeprefix('RCLError: ')}", file=sys.stderr)
+        return 1
     signal.signal(signal.SIGTERM, _interrupt)
     try:
-        node = TrackerNode()
+        node = TrackerNode(params_files=tuple(files))
     except (ParameterException, StartupError, ValueError) as error:
         print(f"{NODE_NAME}: error: {one_line(error)}", file=sys.stderr)
         rclpy.try_shutdown()

@@ -27,12 +27,14 @@ class ParameterSpec:
     read_only: bool = True
     choices: tuple[str, ...] = ()
     value_range: tuple[float, float] | None = None
+    dynamic_typing: bool = False     # e.g. 'auto' or a number
 
     def descriptor(self) -> ParameterDescriptor:
         description = self.description
         if self.choices:
             description += f" (one of: {', '.join(self.choices)})"
-        descriptor = ParameterDescriptor(name=self.name, description=description, read_only=self.read_only)
+        descriptor = ParameterDescriptor(name=self.name, description=description, read_only=self.read_only,
+                                         dynamic_typing=self.dynamic_typing)
         if self.value_range is not None:
             low, high = self.value_range
             if isinstance(self.default, int) and not isinstance(self.default, bool):
@@ -52,7 +54,9 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   "this CPU (dptracker_core.tracker.paths)", choices=("auto", *BACKENDS)),
     ParameterSpec("device", "cpu", "inference device: cpu, cuda, cuda:N (torch) or an OpenVINO device name"),
     ParameterSpec("precision", "auto", "inference precision; auto: chosen with the backend", choices=PRECISIONS),
-    ParameterSpec("num_threads", 1, "inference threads; keep one core free for ROS", value_range=(1, 256)),
+    ParameterSpec("num_threads", "auto", "inference threads: a positive integer, or auto = every usable CPU "
+                  "up to 2, one left to ROS beyond (torch: one left whenever there are 2 or more)",
+                  dynamic_typing=True),
     ParameterSpec("score_threshold", 0.25, "state becomes LOST after lost_frames consecutive frames scoring "
                   "below this", read_only=False, value_range=(0.0, 1.0)),
     ParameterSpec("found_score_threshold", 0.4, "state becomes TRACKING again at the first frame scoring at "

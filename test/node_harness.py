@@ -34,16 +34,17 @@ TARGET_BOX = (280.0, 200.0, 60.0, 60.0)   # the block in frame 0
 class NodeProcess:
     """dptracker-node with the given parameters, output to a log file; killed at exit if still running."""
 
-    def __init__(self, log_path: Path, ros_args: tuple[str, ...] = (), **parameters):
+    def __init__(self, log_path: Path, ros_args: tuple[str, ...] = (), env: dict | None = None,
+                 wrapper: tuple[str, ...] = (), **parameters):
         # The torch path unless a test asks for another: "auto" exports graphs first (a minute).
         parameters.setdefault("backend", "torch")
-        args = [str(NODE_EXECUTABLE), "--ros-args", *ros_args]
+        args = [*wrapper, str(NODE_EXECUTABLE), "--ros-args", *ros_args]
         for name, value in parameters.items():
             text = str(value).lower() if isinstance(value, bool) else str(value)
             args += ["-p", f"{name}:={text}"]
         self.log_path = log_path
         self._log = open(log_path, "wb")  # noqa: SIM115  open for the process's life, closed by close()
-        env = dict(os.environ, RCUTILS_LOGGING_BUFFERED_STREAM="0", PYTHONUNBUFFERED="1")
+        env = dict(os.environ if env is None else env, RCUTILS_LOGGING_BUFFERED_STREAM="0", PYTHONUNBUFFERED="1")
         self.process = subprocess.Popen(args, stdout=self._log, stderr=subprocess.STDOUT, env=env)
 
     def output(self) -> str:

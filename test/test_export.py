@@ -5,7 +5,8 @@ import pytest
 
 from dptracker_core.export.cli import main as export_main
 from dptracker_core.model import save_checkpoint
-from dptracker_core.tracker import Tracker
+from dptracker_core.tracker import PreparedBackend, Tracker
+from dptracker_core.tracker.paths import InferencePath
 from dptracker_core.tracker.registry import create_backend
 
 from reference_data import reference_model, run_sequence
@@ -39,3 +40,39 @@ def test_fp32_backends_match_torch(exported, backend, reference_frames, referenc
     expected = run_sequence(Tracker(model), reference_frames, reference_init_box)
     tracker = Tracker(backend=create_backend(backend, model, cache_dir=out))
     np.testing.assert_allclose(run_sequence(tracker, reference_frames, reference_init_box), expected, rtol=0, atol=1e-2)
+
+
+def test_a_track_continues_across_the_switch_to_the_exported_path(exported, reference_frames, reference_init_box):
+    """Tracking starts on torch, the exported path is adopted between frames, the boxes go on as one run."""
+    variant, model, out = exported
+    frames = reference_frames if variant == "t" else reference_frames[:6]
+    expected = run_sequence(Tracker(model), frames, reference_init_box)
+    tracker = Tracker(model)
+    tracker.prepared = PreparedBackend(InferencePath("openvino", "fp32", "exported"),
+                                       lambda: create_backend("openvino", model, cache_dir=out))
+    tracker.initialize(frames[0], reference_init_box)
+    boxes, switch_at = [list(reference_init_box)], len(frames) // 2
+    for index, frame in enumerate(frames[1:], start=1):
+        if index == switch_at:
+            tracker.prepared.result(timeout=120)
+            assert tracker.switch_to_prepared_backend() == tracker.path
+            assert (tracker.backend.name, str(tracker.path)) == ("openvino", "openvino fp32")
+        boxes.append(list(tracker.track(frame).box))
+    assert tracker.prepared is None and tracker.switch_to_prepared_backend() is None
+    np.testing.assert_allclose(np.array(boxes), expected, rtol=0, atol=1e-3)
+
+
+def test_a_failed_background_export_is_raised_once_and_tracking_goes_on(reference_frames, reference_init_box):
+    model = reference_model("t")
+    tracker = Tracker(model)
+
+    def failing():
+        raise RuntimeError("exporting openvino failed (exit code 1)")
+    tracker.prepared = PreparedBackend(InferencePath("openvino", "fp32", "exported"), failing)
+    tracker.initialize(reference_frames[0], reference_init_box)
+    with pytest.raises(RuntimeError):
+        tracker.prepared.result(timeout=10)
+    with pytest.raises(RuntimeError, match="exit code 1"):
+        tracker.switch_to_prepared_backend()
+    assert tracker.backend.name == "torch" and tracker.switch_to_prepared_backend() is None
+    assert tracker.track(reference_frames[1]).state.name == "TRACKING"

@@ -24,6 +24,10 @@ class FakeTracker:
         self.started = threading.Event()
         self.fail_with: Exception | None = None
         self.configs_seen = []
+        self.path = "fake"
+
+    def switch_to_prepared_backend(self):
+        return None
 
     def initialize(self, image, box, color=None):
         if not all(math.isfinite(v) for v in box):

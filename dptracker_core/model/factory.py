@@ -75,13 +75,13 @@ def load_checkpoint(model: DPTracker, path: str | os.PathLike, strict: bool = Tr
     if problems and strict:
         hint = _fitting_variant(state_dict)
         config = model.config
+        # The hint first: it is the fix, and the key lists below can be long.
         message = [(f"{path} does not fit DPTracker-{config.name.upper()} "
-                    f"(pfi={config.pfi}, pip={config.pip}, dvp={config.dvp}):"), *problems]
-        if hint:
-            message.append(f"the keys fit {hint}")
+                    f"(pfi={config.pfi}, pip={config.pip}, dvp={config.dvp})"
+                    + (f"; the keys fit {hint}" if hint else "") + ":"), *problems]
         raise CheckpointMismatchError("\n  ".join(message))
-    compatible = {k: v for k, v in state_dict.items()
-                  if k in model.state_dict() and model.state_dict()[k].shape == v.shape}
+    own = model.state_dict()   # once: building it walks every module
+    compatible = {k: v for k, v in state_dict.items() if k in own and own[k].shape == v.shape}
     # Strictness was checked above (with MINE optional); PyTorch's own check would demand MINE.
     model.load_state_dict(compatible, strict=False)
     return checkpoint

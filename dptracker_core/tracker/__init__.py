@@ -1,6 +1,7 @@
 """The DPTracker per-frame tracker and its inference backends."""
 from .backends import InferenceBackend, TorchBackend
 from .tracker import (
+    PreparedBackend,
     Tracker,
     TrackerConfig,
     TrackerInputError,
@@ -13,6 +14,7 @@ from .tracker import (
 
 __all__ = [
     "InferenceBackend",
+    "PreparedBackend",
     "TorchBackend",
     "TrackResult",
     "TrackState",

@@ -14,6 +14,7 @@ from typing import Protocol
 import numpy as np
 import torch
 
+from ..environment import import_onnxruntime
 from ..model import DPTracker
 from ..model.head import HeadPeak
 from .postprocess import hann_window
@@ -99,8 +100,7 @@ class OnnxRuntimeBackend(GraphBackend):
     precision = "fp32"
 
     def __init__(self, exported, device: str = "cpu", num_threads: int | None = 1):
-        import onnxruntime as ort
-
+        ort = import_onnxruntime()
         super().__init__(exported)
         options = ort.SessionOptions()
         if num_threads:

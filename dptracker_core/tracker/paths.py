@@ -25,6 +25,7 @@ import pathlib
 PREFERENCE = (("openvino", "bf16"), ("openvino", "fp32"), ("onnxruntime", "fp32"), ("torch", "fp32"))
 REDUCED_PRECISIONS = ("bf16", "fp16")
 GATE_AUC_POINTS = 1.0
+AUTO = "auto"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,3 +103,29 @@ def choose_path(checkpoint: str | os.PathLike, backend: str = "auto", precision:
             reason += f" (skipped {'; '.join(skipped)})"
         return InferencePath(candidate_backend, candidate_precision, reason)
     raise ValueError(f"no inference path fits backend={backend!r} precision={precision!r}: {'; '.join(skipped)}")
+
+
+def usable_cpus() -> int:
+    """The CPUs this process may run on (its affinity, which containers and ``taskset`` narrow)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):   # not Linux
+        return os.cpu_count() or 1
+
+
+def inference_threads(requested: int | str, backend: str, cpus: int | None = None) -> int:
+    """Inference threads for ``requested`` (a count, or ``auto``) on ``backend``.
+
+    ``auto``: OpenVINO and onnxruntime take every usable CPU up to two and leave one to the ROS side
+    beyond that (measured in the node at 10 Hz on a 2-core AMD EPYC: two threads tracked 100 % of the
+    frames at p95 94 ms, one thread 82-94 % at p95 204-223 ms). torch's OpenMP threads spin-wait, so a
+    torch thread that shares its core with anything else runs many times slower: torch leaves one
+    CPU free whenever there is more than one."""
+    if requested != AUTO:
+        if isinstance(requested, bool) or not isinstance(requested, int) or requested < 1:
+            raise ValueError(f"num_threads must be 'auto' or a positive integer, got {requested!r}")
+        return requested
+    cpus = usable_cpus() if cpus is None else cpus
+    if backend == "torch":
+        return max(1, cpus - 1)
+    return cpus if cpus <= 2 else cpus - 1

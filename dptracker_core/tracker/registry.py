@@ -8,15 +8,11 @@ import pathlib
 import shutil
 import tempfile
 
+from ..environment import cache_root, restore_default_signals
 from ..model import DPTracker
 from .backends import InferenceBackend, OnnxRuntimeBackend, OpenVinoBackend, OpenVinoSegmentedBackend, TorchBackend
 
 BACKENDS = ("torch", "onnxruntime", "openvino")
-
-
-def cache_root() -> pathlib.Path:
-    default = pathlib.Path(os.environ.get("XDG_CACHE_HOME", pathlib.Path.home() / ".cache")) / "dptracker"
-    return pathlib.Path(os.environ.get("DPTRACKER_CACHE", default))
 
 
 def _export_code_versions() -> bytes:
@@ -26,8 +22,7 @@ def _export_code_versions() -> bytes:
     package = pathlib.Path(__file__).resolve().parent.parent
     # The int8 export also depends on its calibration crops: the scene generator and the crop code.
     sources = sorted([*(package / "model").glob("*.py"), *(package / "export").glob("*.py"),
-                      *(package / "synthetic").glob("*.py"), package / "tracker" / "calibration.py",
-                      package / "tracker" / "crop.py"])
+                      *(package / "synthetic").glob("*.py"), package / "crop.py"])
     versions = []
     for name in ("torch", "onnx", "onnxruntime", "openvino", "nncf"):
         try:
@@ -51,8 +46,8 @@ def weights_fingerprint(model: DPTracker) -> str:
 def _export_in_child(function, source, directory, extra) -> None:
     import torch
 
-    # OpenMP's thread pool does not survive fork: a forked child that runs parallel torch ops hangs
-    # (torch's DataLoader workers set one thread for the same reason).
+    restore_default_signals()
+    # One thread: the export runs beside a tracker that may be using the other cores.
     torch.set_num_threads(1)
     function(source, directory, *extra)
 
@@ -62,9 +57,11 @@ def _export_once(directory: pathlib.Path, kind, function, source, *extra):
 
     The export runs in a child process: the tracking process must not keep the exporter's threads
     and memory (in dptracker-bench, a run that exported in-process tracked at 466-497 ms with 773 MB
-    RSS; with the child, 114 ms and 483 MB, as a run from the cache). It writes to a private
-    folder renamed into place, so processes exporting at once (a node and a test, two nodes)
-    never see or write a half-finished export."""
+    RSS; with the child, 114 ms and 483 MB, as a run from the cache). The child is spawned, not
+    forked, since the caller may be tracking on other threads meanwhile (a fork copies their locks
+    in whatever state they are); it is a daemon, so a process that ends mid-export ends it too.
+    It writes to a private folder renamed into place, so processes exporting at once (a node and a
+    test, two nodes) never see or write a half-finished export."""
     try:
         return kind.read(directory)
     except FileNotFoundError:
@@ -72,9 +69,8 @@ def _export_once(directory: pathlib.Path, kind, function, source, *extra):
     directory.parent.mkdir(parents=True, exist_ok=True)
     partial = pathlib.Path(tempfile.mkdtemp(prefix=f".{directory.name}-", dir=directory.parent))
     try:
-        # fork, not spawn: spawn would import the caller's __main__ again, and pickle the model.
-        child = multiprocessing.get_context("fork").Process(target=_export_in_child,
-                                                            args=(function, source, partial, extra))
+        child = multiprocessing.get_context("spawn").Process(target=_export_in_child, daemon=True,
+                                                             args=(function, source, partial, extra))
         child.start()
         child.join()
         if child.exitcode != 0:
@@ -89,10 +85,36 @@ def _export_once(directory: pathlib.Path, kind, function, source, *extra):
 
 
 def _export_int8(segments, directory) -> None:
+    from ..export.calibration import calibration_pairs
     from ..export.segments import export_segments_openvino
-    from .calibration import calibration_pairs
 
     export_segments_openvino(segments, directory, calibration_pairs())
+
+
+def graph_kind(backend: str, precision: str) -> str | None:
+    """The kind of exported graphs ``backend`` runs at ``precision`` (None: the eager torch model)."""
+    if backend == "torch":
+        return None
+    if backend == "openvino":
+        return "openvino-int8" if precision == "int8" else "openvino"
+    return "onnx"
+
+
+def _cache_folder(model: DPTracker, cache_dir: str | os.PathLike | None) -> pathlib.Path:
+    return pathlib.Path(cache_dir) if cache_dir else cache_root() / weights_fingerprint(model)
+
+
+def graphs_cached(model: DPTracker, kind: str, cache_dir: str | os.PathLike | None = None) -> bool:
+    """Whether the graphs of ``kind`` for ``model`` are exported already (using them needs no export)."""
+    from ..export import ExportedModel
+    from ..export.segments import SegmentedExport
+
+    reader = SegmentedExport if kind == "openvino-int8" else ExportedModel
+    try:
+        reader.read(_cache_folder(model, cache_dir) / kind)
+    except FileNotFoundError:
+        return False
+    return True
 
 
 def exported_graphs(model: DPTracker, kind: str, cache_dir: str | os.PathLike | None = None):
@@ -101,7 +123,7 @@ def exported_graphs(model: DPTracker, kind: str, cache_dir: str | os.PathLike | 
     from ..export import ExportedModel, export_onnx, export_openvino
     from ..export.segments import SegmentedExport, export_segments_onnx
 
-    root = pathlib.Path(cache_dir) if cache_dir else cache_root() / weights_fingerprint(model)
+    root = _cache_folder(model, cache_dir)
     if kind == "openvino-int8":
         segments = _export_once(root / "segments-onnx", SegmentedExport, export_segments_onnx, model)
         return _export_once(root / kind, SegmentedExport, _export_int8, segments)

@@ -8,23 +8,25 @@ centred Hann window, the box read at its peak, mapped back and clipped with a
 """
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import enum
 import math
 import os
-from collections.abc import Mapping, Sequence
+import threading
+from collections.abc import Callable, Mapping, Sequence
 
 import cv2
 import numpy as np
 import torch
 
+from ..crop import normalize, sample_target
 from ..model import CheckpointError, DPTracker, build_model, load_checkpoint, read_checkpoint
 from ..model.config import PATCH_SIZE, SEARCH_FACTOR, SEARCH_SIZE, TEMPLATE_FACTOR, TEMPLATE_SIZE
 from .backends import InferenceBackend, TorchBackend
-from .crop import normalize, sample_target
-from .paths import InferencePath, choose_path
+from .paths import AUTO, InferencePath, choose_path, inference_threads
 from .postprocess import clip_box, damp_size, hann_window, map_box_back
-from .registry import create_backend
+from .registry import create_backend, graph_kind, graphs_cached
 
 
 class TrackerInputError(ValueError):
@@ -125,6 +127,29 @@ def set_torch_threads(num_threads: int) -> None:
     torch.set_num_threads(num_threads)
 
 
+class PreparedBackend:
+    """A backend made on a thread of its own (an export in a child process, then compiling it),
+    for a tracker that runs on another backend meanwhile."""
+
+    def __init__(self, path: InferencePath, make: Callable[[], InferenceBackend]):
+        self.path = path
+        self._future: concurrent.futures.Future = concurrent.futures.Future()
+        # A daemon: a process that ends mid-export does not wait for it.
+        threading.Thread(target=self._make, args=(make,), name="dptracker-export", daemon=True).start()
+
+    def _make(self, make) -> None:
+        try:
+            self._future.set_result(make())
+        except Exception as error:  # noqa: BLE001 -- handed to whoever adopts it
+            self._future.set_exception(error)
+
+    def done(self) -> bool:
+        return self._future.done()
+
+    def result(self, timeout: float | None = None) -> InferenceBackend:
+        return self._future.result(timeout)
+
+
 def _check_color(color: str) -> str:
     if color not in ("rgb", "bgr"):
         raise ValueError(f"color must be 'rgb' or 'bgr', got {color!r}")
@@ -151,7 +176,9 @@ class Tracker:
         self.window = hann_window(config.search_size // PATCH_SIZE)
         self.path = InferencePath(self.backend.name, self.backend.precision, "as constructed")
         self._template = None
+        self._template_input = None   # the normalised template crop, for a backend adopted mid-track
         self._ce_mask = None
+        self.prepared: PreparedBackend | None = None
         self._image_shape = None
         self.state: list[float] | None = None
         self.track_state = TrackState.IDLE
@@ -159,25 +186,59 @@ class Tracker:
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, variant: str = "t", backend: str = "auto",
-                        device: str = "cpu", precision: str = "auto", num_threads: int | None = 1,
-                        config: TrackerConfig | None = None, **kwargs) -> Tracker:
+                        device: str = "cpu", precision: str = "auto", num_threads: int | str = AUTO,
+                        config: TrackerConfig | None = None, export_in_background: bool = False,
+                        **kwargs) -> Tracker:
         """Build the network, load ``path`` and wrap it in the named backend.
 
         ``config`` defaults to the tracker settings stored with the weights (``stored_tracker_config``).
 
         ``auto`` backend/precision: the fastest path that passed the accuracy gate for these
         weights on this CPU (``tracker.paths``); the choice and its reason are ``tracker.path``.
-        ``num_threads`` is the onnxruntime / OpenVINO session's thread count; the torch backend
-        runs on torch's process-wide setting, which this leaves alone (see ``set_torch_threads``).
+        ``num_threads`` (a count or ``auto``: ``paths.inference_threads``) is the onnxruntime /
+        OpenVINO session's thread count; the torch backend runs on torch's process-wide setting,
+        which this leaves alone (see ``set_torch_threads``).
+
+        ``export_in_background``: when the chosen path's graphs are not exported yet, track on torch
+        fp32 at once and export meanwhile; ``switch_to_prepared_backend`` moves to the chosen path
+        between frames once it is ready (fp32 paths give the same boxes to about 1e-4 px).
         """
         model = build_model(variant, mine=False)
         checkpoint = load_checkpoint(model, path)
         config = config or _stored_config(checkpoint, path)
         chosen = choose_path(path, backend, precision, device)
-        tracker = cls(backend=create_backend(chosen.backend, model, device=device, precision=chosen.precision,
-                                             num_threads=num_threads), config=config, **kwargs)
+        threads = inference_threads(num_threads, chosen.backend)
+
+        def make() -> InferenceBackend:
+            return create_backend(chosen.backend, model, device=device, precision=chosen.precision,
+                                  num_threads=threads)
+
+        kind = graph_kind(chosen.backend, chosen.precision)
+        if export_in_background and kind is not None and not graphs_cached(model, kind):
+            tracker = cls(backend=TorchBackend(model, device=device), config=config, **kwargs)
+            tracker.path = InferencePath("torch", "fp32", f"while {chosen} is exported ({chosen.reason})")
+            tracker.prepared = PreparedBackend(chosen, make)
+            return tracker
+        tracker = cls(backend=make(), config=config, **kwargs)
         tracker.path = chosen
         return tracker
+
+    def switch_to_prepared_backend(self) -> InferencePath | None:
+        """Between frames: move to the backend prepared in the background once it is ready; the
+        track goes on (the new backend encodes the track's template again). Returns the new path,
+        or None while there is nothing ready. A failed preparation raises here, once, and the
+        tracker stays on its backend."""
+        prepared = self.prepared
+        if prepared is None or not prepared.done():
+            return None
+        self.prepared = None
+        backend = prepared.result()
+        if self._template_input is not None:
+            self._template = backend.encode_template(self._template_input)
+            self._ce_mask = backend.ce_template_mask()
+        self.backend = backend
+        self.path = prepared.path
+        return prepared.path
 
     def _check_image(self, image: np.ndarray, color: str) -> None:
         if not isinstance(image, np.ndarray) or image.dtype != np.uint8:
@@ -202,7 +263,8 @@ class Tracker:
         self._check_image(image, color)
         box = _check_box(box, image.shape[1], image.shape[0])
         crop = sample_target(image, box, self.config.template_factor, self.config.template_size)
-        self._template = self.backend.encode_template(self.network_input(crop.patch, color))
+        self._template_input = self.network_input(crop.patch, color)
+        self._template = self.backend.encode_template(self._template_input)
         self._ce_mask = self.backend.ce_template_mask()
         self._image_shape = image.shape
         self.state = list(box)

@@ -1,0 +1,65 @@
+"""What this package's runtimes may write and send: its own cache only, and nothing over the network.
+
+Imported by ``dptracker_core/__init__``, so it takes effect before any entry point (the node, the
+console, ``ros2 run``, colcon installs, the tools) imports OpenVINO, NNCF, onnxruntime or matplotlib.
+"""
+from __future__ import annotations
+
+import atexit
+import contextlib
+import os
+import pathlib
+import shutil
+import signal
+import tempfile
+
+
+def cache_root() -> pathlib.Path:
+    """The project's cache: ``$DPTRACKER_CACHE``, else ``$XDG_CACHE_HOME/dptracker`` (``~/.cache/dptracker``)."""
+    default = pathlib.Path(os.environ.get("XDG_CACHE_HOME", pathlib.Path.home() / ".cache")) / "dptracker"
+    return pathlib.Path(os.environ.get("DPTRACKER_CACHE", default))
+
+
+def keep_runtimes_offline() -> None:
+    """Switch off the phone-home habits of the libraries on this package's paths.
+
+    OpenVINO (and NNCF, which uses the same sender) posts usage events to an analytics service and
+    keeps a client id in ``~/intel`` unless ``OPENVINO_TELEMETRY_OPTOUT=1`` is set before its import:
+    set unconditionally, since a tracker on a ground station must not talk to anyone. matplotlib's
+    font cache goes into the project's cache instead of ``~/.cache/matplotlib`` unless the user
+    named a folder."""
+    os.environ["OPENVINO_TELEMETRY_OPTOUT"] = "1"
+    os.environ.setdefault("MPLCONFIGDIR", str(cache_root() / "matplotlib"))
+
+
+def import_onnxruntime():
+    """``onnxruntime``, imported so that it leaves no device id behind.
+
+    At import it writes a persistent device id and a telemetry store under ``$XDG_CACHE_HOME``
+    (``~/.cache/Microsoft/DeveloperTools``), with no switch to stop it in the pinned version: point
+    it at a private folder for the import and remove that folder at exit, then turn its events off."""
+    import sys
+
+    if "onnxruntime" in sys.modules:
+        return sys.modules["onnxruntime"]
+    scratch = tempfile.mkdtemp(prefix="dptracker-ort-")
+    atexit.register(shutil.rmtree, scratch, ignore_errors=True)
+    previous = os.environ.get("XDG_CACHE_HOME")
+    os.environ["XDG_CACHE_HOME"] = scratch
+    try:
+        import onnxruntime
+    finally:
+        if previous is None:
+            del os.environ["XDG_CACHE_HOME"]
+        else:
+            os.environ["XDG_CACHE_HOME"] = previous
+    onnxruntime.disable_telemetry_events()
+    return onnxruntime
+
+
+def restore_default_signals() -> None:
+    """For a child process: the parent's handlers (the node's SIGTERM raises KeyboardInterrupt) would
+    print tracebacks from the child and keep it from ending when told to."""
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(ValueError, OSError):   # not the main thread of the child
+            signal.signal(signum, signal.SIG_DFL)
