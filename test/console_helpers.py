@@ -26,12 +26,12 @@ URL_PATTERN = re.compile(r"open (http://127\.0\.0\.1:\d+/\S*)")
 
 class ConsoleProcess(NodeProcess):
     """dptracker-console with the given arguments (and token, through the environment), output to a log;
-    ``prefix``: a command that execs the console (tools/hold_port.py)."""
+    ``prefix``: a command that execs the console (tools/hold_port.py); ``environment``: more variables."""
 
-    def __init__(self, log_path: Path, *arguments: str, token: str | None = None, prefix=()):
+    def __init__(self, log_path: Path, *arguments: str, token: str | None = None, prefix=(), **environment: str):
         self.log_path = log_path
         self._log = open(log_path, "wb")  # noqa: SIM115  open for the process's life, closed by close()
-        env = dict(os.environ, RCUTILS_LOGGING_BUFFERED_STREAM="0", PYTHONUNBUFFERED="1")
+        env = dict(os.environ, RCUTILS_LOGGING_BUFFERED_STREAM="0", PYTHONUNBUFFERED="1", **environment)
         env.pop("DPTRACKER_CONSOLE_TOKEN", None)
         if token is not None:
             env["DPTRACKER_CONSOLE_TOKEN"] = token
@@ -63,9 +63,15 @@ def chromium(tmp_path):
     options.binary_location = str(CHROMIUM)
     for flag in CHROMIUM_FLAGS + [f"--user-data-dir={tmp_path / 'chromium-profile'}"]:
         options.add_argument(flag)
+    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})   # for policy_violations()
     service = Service(executable_path=str(CHROMEDRIVER), log_output=str(tmp_path / "chromedriver.log"))
     driver = webdriver.Chrome(service=service, options=options)
     try:
         yield driver
     finally:
         driver.quit()
+
+
+def policy_violations(driver) -> list[str]:
+    """What the page's Content-Security-Policy blocked since the last call (Chromium reports it on the console)."""
+    return [entry["message"] for entry in driver.get_log("browser") if "Content Security Policy" in entry["message"]]

@@ -3,13 +3,14 @@
 The test publishes frames, watches the page show them, drags a box on the scaled image with real
 mouse events, and checks what the node does with it: the track starts on the frame that was shown,
 from the dragged box in image pixels; the overlay and state follow the node's Tracks; Stop and Esc
-end the track; bad commands are refused on the page and change nothing on the node.
+end the track; bad commands are refused on the page and change nothing on the node. The page does
+all of it under the console's Content-Security-Policy.
 """
 import json
 
 import numpy as np
 import pytest
-from console_helpers import ConsoleProcess, chromium  # noqa: F401  (fixture)
+from console_helpers import ConsoleProcess, chromium, policy_violations  # noqa: F401  (fixture)
 
 from node_harness import NodeProcess, RosPeer, moving_block_frame
 
@@ -154,6 +155,16 @@ def test_drag_starts_the_track_on_the_shown_frame_overlay_follows_stop_ends_it(r
     assert (after.track_id, after.state) == (0, 0)
     peer.spin_until(lambda: driver.find_element(By.ID, "state").text == "IDLE", 10, "the page to say IDLE", node)
     assert page_value(driver, "page.overlayMatched") and page_value(driver, "page.overlayBox") is None
+    # All of it under the console's Content-Security-Policy, which blocked nothing the page does;
+    # the policy is in force: an inline script is refused, and reported.
+    assert policy_violations(driver) == []
+    assert not driver.execute_script("const script = document.createElement('script'); "
+                                     "script.textContent = 'window.inlineRan = true'; document.body.append(script); "
+                                     "return window.inlineRan === true;")
+    reported = []
+    peer.spin_until(lambda: reported.extend(policy_violations(driver)) or reported, 10, "the report of the refusal",
+                    node)
+    assert "inline script" in reported[0]
 
 
 def test_bad_commands_are_refused_on_the_page_and_change_nothing(running, chromium):  # noqa: F811

@@ -1,5 +1,7 @@
-"""dptracker-console's pure parts: the page's commands, the frame messages, the access policy."""
+"""dptracker-console's pure parts: the page's commands, the frame messages, the access policy, and the
+answer to a command that fails unexpectedly (with a stand-in for the ROS side)."""
 import argparse
+import asyncio
 import json
 
 import cv2
@@ -7,7 +9,7 @@ import numpy as np
 import pytest
 from sensor_msgs.msg import Image
 
-from dptracker_ros.console.main import StartupError, access_token, console_url
+from dptracker_ros.console.main import access_token, console_url
 from dptracker_ros.console.protocol import (
     CommandError,
     FrameInfo,
@@ -19,7 +21,9 @@ from dptracker_ros.console.protocol import (
     is_loopback,
     parse_command,
 )
+from dptracker_ros.console.server import ConsoleServer, Viewer
 from dptracker_ros.conversions import ImageConversionError
+from dptracker_ros.errors import StartupError
 
 SHOWN = {1_700_000_000_000_000_123: FrameInfo(640, 480, "cam")}
 STAMP = {"sec": 1_700_000_000, "nanosec": 123}
@@ -57,6 +61,33 @@ def test_bad_commands_are_refused_with_the_reason(text, reason):
     with pytest.raises(CommandError) as refused:
         parse_command(text, SHOWN)
     assert reason in str(refused.value)
+
+
+@pytest.mark.parametrize("text", [
+    init([int("9" * 400), 1, 20, 20]),
+    init([1, 2, 3, 4], {"sec": int("9" * 400), "nanosec": 0}),
+    '{"type": "init", "stamp": {"sec": 1, "nanosec": 0}, "box": [1.%s, 1, 2, 3]}' % ("0" * 400),
+    '{"type": "stop", "x": %s}' % ("9" * 5000),   # past Python's own limit for int()
+], ids=["box", "stamp", "float", "past-int-limit"])
+def test_long_numbers_are_refused_before_they_are_converted(text):
+    with pytest.raises(CommandError, match="is longer than 32 characters"):
+        parse_command(text, SHOWN)
+
+
+@pytest.mark.parametrize("text", ["[" * 30000 + "]" * 30000, "[" * 30000, '{"a": ' * 9000 + "1" + "}" * 9000,
+                                  '{"type": "stop", "x": [[[[[[[[1]]]]]]]]}'])
+def test_deep_nesting_is_refused_before_it_is_parsed(text):
+    with pytest.raises(CommandError, match="nested deeper than 8"):
+        parse_command(text, SHOWN)
+
+
+def test_refusals_quote_long_values_shortened():
+    with pytest.raises(CommandError) as refused:
+        parse_command(json.dumps({"type": "x" * 50_000}), SHOWN)
+    assert "unknown command type" in str(refused.value) and len(str(refused.value)) < 200
+    nested = init([[[[1]]], 2, 3, 4])
+    with pytest.raises(CommandError, match="four finite numbers"):
+        parse_command(nested, SHOWN)
 
 
 @pytest.mark.parametrize("encoding", ["rgb8", "bgr8", "mono8"])
@@ -106,3 +137,31 @@ def test_non_finite_numbers_become_null():
 def test_console_url():
     assert console_url("127.0.0.1", 8642, "a b/c") == "http://127.0.0.1:8642/?token=a%20b%2Fc"
     assert console_url("::1", 80, None) == "http://[::1]:80/"
+
+
+class BrokenBridge:
+    """The ROS side failing in a way no command should meet."""
+    target = "/dptracker"
+
+    def __init__(self):
+        self.errors = []
+
+    def get_logger(self):
+        return self
+
+    def error(self, message: str) -> None:
+        self.errors.append(message)
+
+    async def stop(self):
+        raise RuntimeError("the executor\nis gone")
+
+
+def test_a_command_failing_unexpectedly_is_answered_with_the_reason():
+    server, bridge = ConsoleServer(None, True, 15.0, 80), BrokenBridge()
+    server.attach(bridge)
+    viewer = Viewer(7, socket=None)
+    asyncio.run(server._command(viewer, '{"type": "stop"}'))
+    answer = json.loads(viewer._events[-1])
+    assert answer == {"type": "refused", "reason": "the console failed on this command: RuntimeError: the executor is gone"}
+    assert bridge.errors == ["command of viewer 7 failed: RuntimeError: the executor is gone"]
+

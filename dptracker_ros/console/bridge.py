@@ -24,6 +24,8 @@ from std_srvs.srv import Trigger
 from dptracker_interfaces.msg import Track, TrackError
 from dptracker_interfaces.srv import InitTrack
 
+from ..levels import LEVEL_NAMES
+from ..topics import DIAGNOSTICS_QOS, STATE_NAMES
 from .protocol import finite_or_none, stamp_dict
 
 NODE_NAME = "dptracker_console"
@@ -31,11 +33,11 @@ IMAGE_TYPE = "sensor_msgs/msg/Image"
 # Best effort matches reliable and best-effort cameras alike; depth 1: only the newest frame matters.
 IMAGE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
 TRACK_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-SERVICE_TIMEOUT_S = 30.0
+SERVICE_TIMEOUT_S = 30.0             # a live node may take a while to initialise a track
+# A killed node's services stay in the DDS graph until its lease runs out (Fast DDS: 20 s), so each
+# call goes with a question any live node answers at once; no answer to that this soon: given up.
+PRESENCE_TIMEOUT_S = 1.5
 GRAPH_CHECK_S = 1.0
-STATE_NAMES = {getattr(Track, name): name.removeprefix("STATE_") for name in dir(Track) if name.startswith("STATE_")}
-LEVEL_NAMES = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 
 
 class ServiceUnavailable(RuntimeError):
@@ -157,8 +159,30 @@ class ConsoleBridge(Node):
     async def _call(self, client: Client, request):
         if not client.service_is_ready():
             raise ServiceUnavailable(f"{client.srv_name} is not available: is {self.target} running (and active)?")
+        answer = self._send(client, request)
+        # Any quick question shows that the node is there: its parameters, none named.
+        ping = self.parameters_client.call_async(GetParameters.Request()) \
+            if self.parameters_client.service_is_ready() else None
+        try:
+            return await asyncio.wait_for(asyncio.shield(answer), PRESENCE_TIMEOUT_S)
+        except TimeoutError:
+            if ping is not None and not ping.done():
+                answer.cancel()
+                raise ServiceUnavailable(f"{client.srv_name} is not available: {self.target} did not answer "
+                                         f"within {PRESENCE_TIMEOUT_S:g} s (is it still running?)") from None
+        finally:
+            if ping is not None:
+                self.parameters_client.remove_pending_request(ping)
+        try:
+            return await asyncio.wait_for(answer, SERVICE_TIMEOUT_S - PRESENCE_TIMEOUT_S)
+        except TimeoutError:
+            raise ServiceUnavailable(f"{client.srv_name} did not answer in {SERVICE_TIMEOUT_S:g} s") from None
+
+    def _send(self, client: Client, request) -> asyncio.Future:
+        """The answer to ``request`` as a future of the running loop; cancelling it forgets the request."""
         loop = asyncio.get_running_loop()
         answer = loop.create_future()
+        future = client.call_async(request)
 
         def settle(done) -> None:   # on the loop's thread
             if answer.done():
@@ -168,10 +192,10 @@ class ConsoleBridge(Node):
             else:
                 answer.set_result(done.result())
 
-        future = client.call_async(request)
+        def forget(_) -> None:
+            if answer.cancelled():
+                client.remove_pending_request(future)
+
         future.add_done_callback(lambda done: loop.call_soon_threadsafe(settle, done))
-        try:
-            return await asyncio.wait_for(answer, SERVICE_TIMEOUT_S)
-        except TimeoutError:
-            client.remove_pending_request(future)
-            raise ServiceUnavailable(f"{client.srv_name} did not answer in {SERVICE_TIMEOUT_S:g} s") from None
+        answer.add_done_callback(forget)
+        return answer

@@ -5,19 +5,23 @@
   DPTRACKER_CONSOLE_TOKEN=... dptracker-console --host 0.0.0.0   # other machines: always with a token
 
 The access checks happen before anything is bound: ``--no-token`` is refused unless the address is
-a loopback one. The rclpy executor spins in its own thread; the web server runs on asyncio.
+a loopback one. The URL to open, token included, goes to standard output only: ROS logging would
+hand it to every /rosout subscriber (transient local: later ones too) and to the ROS log files.
+The rclpy executor spins in its own thread; the web server runs on asyncio.
 """
 from __future__ import annotations
 
 import argparse
 import asyncio
 import ipaddress
+import logging
 import os
 import secrets
 import signal
 import socket
 import sys
 import threading
+import traceback
 from urllib.parse import quote
 
 import rclpy
@@ -26,6 +30,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
+from ..errors import StartupError
 from .bridge import ConsoleBridge
 from .protocol import is_loopback
 from .server import ConsoleServer
@@ -35,8 +40,15 @@ DEFAULT_PORT = 8642
 TOKEN_ENV = "DPTRACKER_CONSOLE_TOKEN"
 
 
-class StartupError(RuntimeError):
-    """A configuration the console refuses to start with, with the reason."""
+class OneLineFormatter(logging.Formatter):
+    """A record with its exception on one line: aiohttp reports malformed requests, a client's
+    mistake that needs no traceback."""
+
+    def formatException(self, exc_info) -> str:
+        return "".join(traceback.format_exception_only(exc_info[1]))
+
+    def format(self, record: logging.LogRecord) -> str:
+        return " ".join(super().format(record).split())
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -109,8 +121,10 @@ async def serve(server: ConsoleServer, bridge: ConsoleBridge, args, sock: socket
         raise StartupError(f"cannot listen on {args.host}:{args.port}: {error.strerror}") from None
     host, port = runner.addresses[0][:2]
     where = "" if is_loopback(host) else " (from other machines: this machine's address in place of the host)"
-    bridge.get_logger().info(f"console for {bridge.target} ({'token required' if token else 'no token'}); "
-                             f"open {console_url(host, port, token)}{where}")
+    bridge.get_logger().info(f"console for {bridge.target} ({'token required' if token else 'no token'}) "
+                             f"listening on {console_url(host, port, None)}; the URL to open is on its "
+                             "standard output")
+    print(f"{PROG}: console for {bridge.target}: open {console_url(host, port, token)}{where}", flush=True)
     stopped = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -150,6 +164,9 @@ def main(argv: list[str] | None = None) -> int:
     except StartupError as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return 2
+    errors = logging.StreamHandler()
+    errors.setFormatter(OneLineFormatter("%(name)s: %(message)s"))
+    logging.getLogger("aiohttp").addHandler(errors)
     # The signals end the asyncio loop, which then shuts ROS down in order.
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     try:

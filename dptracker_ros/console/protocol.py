@@ -8,8 +8,10 @@ Page to server: JSON commands, ``{"type": "init", "stamp": {"sec", "nanosec"}, "
 from __future__ import annotations
 
 import ipaddress
+import itertools
 import json
 import math
+import reprlib
 import struct
 from collections.abc import Mapping
 from typing import NamedTuple
@@ -21,6 +23,10 @@ from ..conversions import ImageConversionError, image_to_frame, stamp_to_ns
 
 INT32_MAX = 2**31 - 1          # builtin_interfaces/Time.sec is int32, nanosec uint32 below 1e9
 MIN_BOX_PX = 1.0
+# A command nests two deep and its numbers are stamps and pixels; bounds far above that keep the
+# parser's recursion and big-number arithmetic out of reach of a message.
+MAX_NESTING = 8
+MAX_NUMBER_CHARS = 32
 
 
 class CommandError(ValueError):
@@ -84,22 +90,43 @@ def decode_frame(packet: bytes) -> tuple[dict, bytes]:
 
 def _integer(value, name: str, low: int, high: int) -> int:
     if not isinstance(value, int) or isinstance(value, bool) or not low <= value <= high:
-        raise CommandError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+        raise CommandError(f"{name} must be an integer in [{low}, {high}], got {reprlib.repr(value)}")
     return value
+
+
+def _nesting(text: str) -> int:
+    """How deep the brackets of ``text`` nest; those inside strings count too (a command has none there)."""
+    steps = (1 if char in "[{" else -1 for char in text if char in "[]{}")
+    return max(itertools.accumulate(steps), default=0)
+
+
+def _short(number: str) -> str:
+    if len(number) > MAX_NUMBER_CHARS:
+        raise CommandError(f"malformed message: number {number[:12]}... is longer than {MAX_NUMBER_CHARS} characters")
+    return number
+
+
+def _load(text: str):
+    if _nesting(text) > MAX_NESTING:
+        raise CommandError(f"malformed message: nested deeper than {MAX_NESTING}")
+    try:
+        return json.loads(text, parse_int=lambda number: int(_short(number)),
+                          parse_float=lambda number: float(_short(number)))
+    except CommandError:
+        raise
+    except ValueError as error:
+        raise CommandError(f"malformed message (not JSON: {error})") from None
 
 
 def parse_command(text: str, shown: Mapping[int, FrameInfo]) -> InitCommand | StopCommand:
     """The page's command ``text``, checked against the frames the console showed (stamp ns -> info)."""
-    try:
-        command = json.loads(text)
-    except ValueError as error:
-        raise CommandError(f"malformed message (not JSON: {error})") from None
+    command = _load(text)
     if not isinstance(command, dict) or not isinstance(command.get("type"), str):
         raise CommandError('malformed message: expected an object with a "type"')
     if command["type"] == "stop":
         return StopCommand()
     if command["type"] != "init":
-        raise CommandError(f"unknown command type {command['type']!r} (known: init, stop)")
+        raise CommandError(f"unknown command type {reprlib.repr(command['type'])} (known: init, stop)")
     stamp = command.get("stamp")
     if not isinstance(stamp, dict):
         raise CommandError('init needs "stamp": {"sec", "nanosec"} of the frame the box was drawn on')
@@ -108,7 +135,7 @@ def parse_command(text: str, shown: Mapping[int, FrameInfo]) -> InitCommand | St
     box = command.get("box")
     if (not isinstance(box, list) or len(box) != 4
             or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in box)):
-        raise CommandError(f'init needs "box": [x, y, width, height], four finite numbers, got {box!r}')
+        raise CommandError(f'init needs "box": [x, y, width, height], four finite numbers, got {reprlib.repr(box)}')
     frame = shown.get(stamp_ns)
     if frame is None:
         raise CommandError(f"frame {stamp['sec']}.{stamp['nanosec']:09d} was not shown by this console "

@@ -4,7 +4,10 @@ Every HTTP request, the WebSocket handshake included, must carry the token (``?t
 ``Authorization: token ...`` header), compared in constant time. On a loopback bind the Host header
 must name a loopback address too, and a browser's WebSocket must come from the page's own origin:
 with the token turned off, that is what keeps other web sites (DNS rebinding, cross-site
-WebSockets) away from the tracker.
+WebSockets) away from the tracker. Every response forbids framing, sniffing and referrers and lets
+the page load nothing but its own files; the Server header names the console, not its versions.
+Every WebSocket message is answered: commands are bounded before they are parsed, and a command
+that fails in any way is answered with the reason.
 
 Steering: the last command wins. Every browser may initialise or stop; each command and its answer
 go to every browser, so all watchers see who did what. Frames: the newest image, JPEG-encoded at up
@@ -23,11 +26,11 @@ import json
 import time
 from urllib.parse import quote
 
-from aiohttp import WSMsgType, web
+from aiohttp import WSMsgType, web, web_response
 
 from ..conversions import ImageConversionError, stamp_to_ns
 from .bridge import ConsoleBridge, ServiceUnavailable
-from .protocol import CommandError, FrameInfo, InitCommand, encode_frame, is_loopback, parse_command
+from .protocol import CommandError, FrameInfo, InitCommand, StopCommand, encode_frame, is_loopback, parse_command
 
 MAX_MESSAGE_BYTES = 64 * 1024        # a command is a few hundred bytes
 SHOWN_FRAMES = 300                   # frames a drag may refer to (20 s at 15 fps)
@@ -38,6 +41,20 @@ STATIC_FILES = {"console.js": "text/javascript", "console.css": "text/css"}
 TOKEN_PLACEHOLDER = "__TOKEN__"
 POLICY = "last command wins: every browser may steer; all see each command"
 NO_CACHE = {"Cache-Control": "no-store"}
+SERVER_NAME = "dptracker-console"
+# The page is one HTML file, its script and style sheet, and one WebSocket back to where it came
+# from ('self' covers ws: and wss: to the same host); frames are drawn on canvases, not loaded.
+SECURITY_HEADERS = {
+    "Content-Security-Policy": "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self'; "
+                               "connect-src 'self'; base-uri 'none'; form-action 'none'; frame-ancestors 'none'",
+    "X-Content-Type-Options": "nosniff",
+    "X-Frame-Options": "DENY",
+    "Referrer-Policy": "no-referrer",
+}
+
+
+def _reason(error: Exception) -> str:
+    return f"{type(error).__name__}: {' '.join(str(error).split())}"
 
 
 class Viewer:
@@ -91,7 +108,11 @@ class ConsoleServer:
         self.bridge = bridge
 
     def application(self) -> web.Application:
+        # aiohttp names itself and Python, versions included, in every response it makes, also in its
+        # answers to malformed requests, which never reach the application's hooks.
+        web_response.SERVER_SOFTWARE = SERVER_NAME
         app = web.Application(middlewares=[self._check_access], client_max_size=MAX_MESSAGE_BYTES)
+        app.on_response_prepare.append(self._secure)
         app.router.add_get("/", self._page)
         app.router.add_get("/ws", self._websocket)
         for name in STATIC_FILES:
@@ -123,14 +144,21 @@ class ConsoleServer:
 
     @web.middleware
     async def _check_access(self, request: web.Request, handler):
-        if self.loopback and not is_loopback(request.url.host or ""):
+        try:
+            host = request.url.host or ""
+        except ValueError:   # not a host[:port] at all
+            return web.Response(status=400, text=f"malformed Host header {request.host!r}", headers=NO_CACHE)
+        if self.loopback and not is_loopback(host):
             return web.Response(status=403, text=f"host {request.host!r} refused: this console serves "
                                                  "loopback addresses only", headers=NO_CACHE)
         if self.token is not None and not hmac.compare_digest(self._given_token(request).encode(),
                                                               self.token.encode()):
             return web.Response(status=403, text="missing or wrong token: open the URL with ?token=... that "
-                                                 "dptracker-console printed in its log", headers=NO_CACHE)
+                                                 "dptracker-console printed on its standard output", headers=NO_CACHE)
         return await handler(request)
+
+    async def _secure(self, request: web.Request, response: web.StreamResponse) -> None:
+        response.headers.update(SECURITY_HEADERS)
 
     async def _page(self, request: web.Request) -> web.Response:
         page = self._index.replace(TOKEN_PLACEHOLDER, quote(self.token or "", safe=""))
@@ -173,12 +201,16 @@ class ConsoleServer:
         viewer.send(json.dumps({"type": "refused", "reason": reason}))
 
     async def _command(self, viewer: Viewer, text: str) -> None:
-        """Runs one command; the answer goes to every browser (last command wins)."""
+        """Runs one command; the answer goes to every browser (last command wins), a refusal to its sender."""
         try:
-            command = parse_command(text, self._shown)
+            await self._run_command(viewer, parse_command(text, self._shown))
         except CommandError as error:
             self._refuse(viewer, str(error))
-            return
+        except Exception as error:  # noqa: BLE001  answered, not left in the task to be logged as never retrieved
+            self.bridge.get_logger().error(f"command of viewer {viewer.number} failed: {_reason(error)}")
+            self._refuse(viewer, f"the console failed on this command: {_reason(error)}")
+
+    async def _run_command(self, viewer: Viewer, command: InitCommand | StopCommand) -> None:
         name = "init" if isinstance(command, InitCommand) else "stop"
         try:
             if isinstance(command, InitCommand):
