@@ -39,6 +39,7 @@ class DataConfig:
     # Render/read every frame of every sequence once and keep it in memory as JPEG bytes
     # ("jpeg", quality 92 as the UAVDark135 writer) or raw arrays ("raw"); "none" reads on demand.
     prerender: str = "none"
+    prerender_workers: int = 0      # processes that prerender (forked; 0 or 1: this one)
 
 
 @dataclass
@@ -55,6 +56,7 @@ class TrainConfig:
     warmup_iters: int = 0           # linear warm-up from 0 over this many iterations
     grad_clip: float = 0.1          # max global grad norm, 0 disables
     amp: bool = False               # CUDA: fp16 autocast + GradScaler (official AMP switch)
+    amp_dtype: str = "float16"      # CUDA autocast dtype with amp: "float16" (scaled) or "bfloat16" (no scaler)
     cpu_bf16: bool = False          # CPU: bfloat16 autocast for the network forward
     sync_bn: bool = True            # DDP: batch statistics over the global batch (see trainer docs)
     # Prompt mode: keep frozen modules (the head's BatchNorm) in eval mode, with their pretrained
@@ -190,6 +192,8 @@ def load_config(path: str | Path | None = None, overrides: list[str] | tuple = (
 def validate(config: Config) -> None:
     if config.mode not in ("prompt", "full"):
         raise ConfigError(f"mode must be 'prompt' or 'full', got {config.mode!r}")
+    if config.train.amp_dtype not in ("float16", "bfloat16"):
+        raise ConfigError(f"train.amp_dtype must be 'float16' or 'bfloat16', got {config.train.amp_dtype!r}")
     if config.train.schedule not in ("step", "cosine"):
         raise ConfigError(f"train.schedule must be 'step' or 'cosine', got {config.train.schedule!r}")
     for where, prerender in [("data.prerender", config.data.prerender)] + [

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import csv
 import math
+import multiprocessing
 import os
 import random
 import sys
@@ -133,11 +134,36 @@ def synchronize_batchnorm(net: nn.Module, device: torch.device) -> nn.Module:
 
 # --------------------------------------------------------------------------- data
 
+def _render_sequence(source: TrackingDataset, seq_id: int, encoding: str, quality: int) -> tuple:
+    """(SequenceInfo, frames) of one sequence, frames JPEG-encoded or as arrays."""
+    info = source.sequence_info(seq_id)
+    frames = []
+    for frame_id in range(len(info.boxes)):
+        frame = source.load_frame(seq_id, frame_id)
+        if encoding == "jpeg":
+            ok, data = cv2.imencode(".jpg", cv2.cvtColor(frame, cv2.COLOR_RGB2BGR),
+                                    [cv2.IMWRITE_JPEG_QUALITY, quality])
+            if not ok:
+                raise RuntimeError(f"JPEG encoding failed for {source.name} sequence {seq_id}")
+            frame = data
+        frames.append(frame)
+    return SequenceInfo(np.asarray(info.boxes), np.asarray(info.visible)), frames
+
+
+_pool_source = None   # the dataset a prerendering pool's forked processes render from
+
+
+def _render_in_pool(job: tuple) -> tuple:
+    return _render_sequence(_pool_source, *job)
+
+
 class PrerenderedDataset(TrackingDataset):
     """Every frame of `source` read/rendered once and kept in memory (JPEG bytes or arrays), so
-    that pairs cost a decode instead of a render (the synthetic generator takes ~20 ms a frame)."""
+    that pairs cost a decode instead of a render (the synthetic generator takes ~20 ms a frame).
+    ``workers`` > 1 renders the sequences in that many forked processes (the same frames)."""
 
-    def __init__(self, source: TrackingDataset, encoding: str = "jpeg", quality: int = 92, log=None):
+    def __init__(self, source: TrackingDataset, encoding: str = "jpeg", quality: int = 92, log=None,
+                 workers: int = 0):
         self.name = source.name
         self.is_video = source.is_video
         self._names = source.sequence_names()
@@ -145,19 +171,23 @@ class PrerenderedDataset(TrackingDataset):
         self._frames = []
         self.encoding = encoding
         start = time.time()
+        if workers > 1:
+            global _pool_source
+            _pool_source = source   # forked processes inherit it; only sequence ids are sent
+            try:
+                with multiprocessing.get_context("fork").Pool(workers) as pool:
+                    rendered = pool.map(_render_in_pool, [(k, encoding, quality) for k in range(len(source))])
+            finally:
+                _pool_source = None
+            self._infos = [info for info, _ in rendered]
+            self._frames = [frames for _, frames in rendered]
+            if log:
+                log(f"prerendered {len(source)} {self.name} sequences in {workers} processes "
+                    f"({time.time() - start:.0f} s)")
+            return
         for seq_id in range(len(source)):
-            info = source.sequence_info(seq_id)
-            self._infos.append(SequenceInfo(np.asarray(info.boxes), np.asarray(info.visible)))
-            frames = []
-            for frame_id in range(len(info.boxes)):
-                frame = source.load_frame(seq_id, frame_id)
-                if encoding == "jpeg":
-                    ok, data = cv2.imencode(".jpg", cv2.cvtColor(frame, cv2.COLOR_RGB2BGR),
-                                            [cv2.IMWRITE_JPEG_QUALITY, quality])
-                    if not ok:
-                        raise RuntimeError(f"JPEG encoding failed for {self.name} sequence {seq_id}")
-                    frame = data
-                frames.append(frame)
+            info, frames = _render_sequence(source, seq_id, encoding, quality)
+            self._infos.append(info)
             self._frames.append(frames)
             if log and (seq_id + 1) % 10 == 0:
                 log(f"prerendered {seq_id + 1}/{len(source)} {self.name} sequences ({time.time() - start:.0f} s)")
@@ -186,7 +216,7 @@ def build_pair_dataset(config: Config, log=None) -> TrackingPairDataset:
         dataset = build_dataset(entry.name, **options)
         prerender = entry.prerender or config.data.prerender
         if prerender != "none":
-            dataset = PrerenderedDataset(dataset, prerender, log=log)
+            dataset = PrerenderedDataset(dataset, prerender, log=log, workers=config.data.prerender_workers)
         datasets.append(dataset)
         weights.append(entry.weight)
     sampling = SamplingConfig(samples_per_epoch=config.data.samples_per_epoch, max_gap=config.data.max_gap,
@@ -377,7 +407,8 @@ class Trainer:
                             template_grid=net.config.template_grid, search_grid=net.config.search_grid)
         self.use_amp = config.train.amp and self.device.type == "cuda"
         if self.use_amp:
-            autocast = lambda: torch.autocast("cuda", dtype=torch.float16)
+            amp_dtype = getattr(torch, config.train.amp_dtype)
+            autocast = lambda: torch.autocast("cuda", dtype=amp_dtype)
         elif config.train.cpu_bf16 and self.device.type == "cpu":
             autocast = lambda: torch.autocast("cpu", dtype=torch.bfloat16)
         else:
@@ -394,7 +425,8 @@ class Trainer:
         self.iterations_per_epoch = config.data.samples_per_epoch // config.train.batch_size
         self.scheduler = torch.optim.lr_scheduler.LambdaLR(
             self.optimizer, lambda step: lr_factor(step, config, self.iterations_per_epoch))
-        self.scaler = torch.amp.GradScaler("cuda") if self.use_amp else None
+        # bf16 has fp32's exponent range: its gradients need no loss scaling.
+        self.scaler = torch.amp.GradScaler("cuda") if self.use_amp and config.train.amp_dtype == "float16" else None
         self.epoch = 0          # epochs completed
         self.iteration = 0      # iterations completed in the current epoch
         self.global_step = 0
