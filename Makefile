@@ -1,6 +1,7 @@
 # DPTracker-ROS developer entry points.
-#   make setup   create/refresh .venv (idempotent; seconds when nothing changed)
-#   make test    setup, ruff (config in ruff.toml), then pytest inside a private network namespace
+#   make setup   create/refresh .venv with what the node and the demo need (idempotent; seconds when nothing changed)
+#   make test    setup with the development tools (requirements-dev.txt), ruff (config in ruff.toml), then
+#                pytest inside a private network namespace
 #   make demo    setup, then the night-flight demo through ROS 2 (VIDEO=clip BOX=x,y,w,h for your own)
 #                CONSOLE=1 also starts the web console on 127.0.0.1:$(CONSOLE_PORT) and prints its URL
 # PYTEST_ARGS is passed to pytest, e.g.  make test PYTEST_ARGS="-k dds -x"
@@ -14,7 +15,7 @@ BOX ?=
 CONSOLE ?=
 CONSOLE_PORT ?= 8642
 
-.PHONY: setup test demo check-prereqs clean
+.PHONY: setup setup-dev test demo check-prereqs clean
 
 check-prereqs:
 	@tools/check_prereqs.sh $(PYTHON)
@@ -22,7 +23,10 @@ check-prereqs:
 setup:
 	@PYTHON=$(PYTHON) VENV=$(abspath $(VENV)) tools/setup_venv.sh
 
-test: setup
+setup-dev:
+	@PYTHON=$(PYTHON) VENV=$(abspath $(VENV)) DEV=1 tools/setup_venv.sh
+
+test: setup-dev
 	$(VENV)/bin/ruff check .
 	tools/netns_run.sh $(VENV)/bin/python -m pytest test -q $(PYTEST_ARGS)
 

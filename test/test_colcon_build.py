@@ -20,7 +20,7 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 def test_colcon_build_both_packages(tmp_path, venv_prefix):
     colcon = venv_prefix / 'bin' / 'colcon'
     if not colcon.exists():
-        pytest.fail(f'{colcon} missing: run make setup (colcon-common-extensions is in requirements.txt)')
+        pytest.fail(f'{colcon} missing: run make setup (colcon-common-extensions is in requirements-dev.txt)')
     ws = tmp_path / 'ws'
     (ws / 'src').mkdir(parents=True)
     (ws / 'src' / 'dptracker_ros').symlink_to(REPO_ROOT, target_is_directory=True)

@@ -5,7 +5,8 @@
 # skipped when the inputs are unchanged, so a second run takes a second or two.
 #
 # Environment: PYTHON (default python3.11), VENV (default <repo>/.venv),
-#              BUILD_DIR (default <repo>/build/dptracker_interfaces).
+#              BUILD_DIR (default <repo>/build/dptracker_interfaces),
+#              DEV=1 also installs requirements-dev.txt (tests, lint, browser tests, colcon, NNCF).
 set -euo pipefail
 
 REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -41,13 +42,18 @@ if ! "$VPY" -c 'import sys; assert sys.version_info[:2] == (3, 11)' >/dev/null 2
     rm -rf "$STAMPS"
 fi
 
+pip_install() {
+    # (drop pip's noise about a machine's empty file:// extra indexes)
+    "$VPY" -m pip install --disable-pip-version-check -q "$@" 2>&1 \
+        | { grep -v "is ignored: it is neither a file nor a directory" || true; }
+    [ "${PIPESTATUS[0]}" -eq 0 ]
+}
+
 # 2. pinned requirements + CMake include-path fix
-req_hash="$( (echo "requirements-recipe-1"; hash_files requirements.txt tools/fix_cmake_includes.py) | sha256sum | cut -d' ' -f1)"
+req_hash="$( (echo "requirements-recipe-2"; hash_files requirements.txt tools/fix_cmake_includes.py) | sha256sum | cut -d' ' -f1)"
 if step_needed requirements "$req_hash"; then
     log "pip install -r requirements.txt"
-    # (drop pip's noise about this machine's empty file:// extra indexes)
-    "$VPY" -m pip install --disable-pip-version-check -q -r requirements.txt 2>&1 \
-        | { grep -v "is ignored: it is neither a file nor a directory" || true; }
+    pip_install -r requirements.txt
     "$VPY" tools/fix_cmake_includes.py "$VENV"
     # ament_index_python needs AMENT_PREFIX_PATH; default it to the venv so that
     # nothing has to be exported by hand (an explicit value still wins).
@@ -56,6 +62,16 @@ if step_needed requirements "$req_hash"; then
         > "$site/dptracker_ament_prefix.pth"
     step_done requirements "$req_hash"
     rm -f "$STAMPS/interfaces"   # rebuild against the (possibly) new ROS wheels
+fi
+
+# 2b. development tools (make test)
+if [ "${DEV:-0}" = 1 ]; then
+    dev_hash="$( (echo "dev-recipe-1"; hash_files requirements.txt requirements-dev.txt) | sha256sum | cut -d' ' -f1)"
+    if step_needed requirements-dev "$dev_hash"; then
+        log "pip install -r requirements-dev.txt"
+        pip_install -r requirements-dev.txt
+        step_done requirements-dev "$dev_hash"
+    fi
 fi
 
 # 3. dptracker_interfaces: cmake build, installed into the venv prefix
