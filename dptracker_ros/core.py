@@ -28,10 +28,9 @@ from typing import Protocol
 
 from dptracker_core.tracker import TrackerConfig, TrackerInputError, TrackState
 
+from .levels import ERROR, OK, WARN
 from .statistics import BoxError, GroundTruthMatcher, Prediction, TrackStatistics, box_error
 
-# diagnostic_msgs/DiagnosticStatus levels, as plain numbers so the core stays free of ROS.
-OK, WARN, ERROR = 0, 1, 2
 INFO = OK     # a log line that is no problem
 INPUT_ERROR_HOLD_S = 5.0        # health stays ERROR this long after a bad frame or a worker failure
 LOG_REPEAT_S = 30.0             # the same error message is logged at most this often

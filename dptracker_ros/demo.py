@@ -169,8 +169,8 @@ def run_mission(source: Path, ground_truth: Path | None, box: str | None, checkp
         play_command = [_executable("dptracker-play"), str(source), "--rate", str(rate), "--qos", "reliable",
                         "--wait", str(NODE_START_WAIT_S), "--subscribers", str(2 if console is None else 3)]
         play_command += ["--ground-truth", str(ground_truth), "--init"] if ground_truth else ["--init-box", box]
-        print(f"demo: node starting (its first run exports the model for OpenVINO: a minute or two), then "
-              f"playing {source} at {rate:g} Hz", flush=True)
+        print(f"demo: node starting, then playing {source} at {rate:g} Hz (a first start tracks on torch while "
+              f"it exports the default path's graphs, then switches to them)", flush=True)
         monitor.wait_for_track_publisher(node, NODE_START_WAIT_S)
         player = subprocess.Popen(play_command)
         last_report = time.monotonic()

@@ -49,9 +49,10 @@ from dptracker_interfaces.srv import InitTrack
 
 from . import core
 from .conversions import compressed_to_frame, frame_to_image, image_to_frame, stamp_to_ns
+from .errors import StartupError
 from .parameters import IMAGE_QOS, PARAMETERS
 from .recorder import BagRecorder, RecordingError
-from .topics import GROUND_TRUTH_QOS, STATE_NAMES
+from .topics import DIAGNOSTICS_QOS, GROUND_TRUTH_QOS, IMAGE_TOPIC, STATE_NAMES
 
 NODE_NAME = "dptracker"
 SHUTDOWN_FROM = (State.PRIMARY_STATE_UNCONFIGURED, State.PRIMARY_STATE_INACTIVE, State.PRIMARY_STATE_ACTIVE)
@@ -60,15 +61,10 @@ TRACK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history
 # REP-2003: publishers of images use reliable (system default) QoS; keep one, the newest.
 DEBUG_IMAGE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 RELIABLE_IMAGE_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 # Requests beyond the depth would be dropped unanswered; a ground station may send bursts.
 SERVICE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 NO_FRAME_WARN_S = 3.0   # active without a frame this long: /diagnostics names the topic and the ones that exist
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
-
-
-class StartupError(RuntimeError):
-    """A configuration the node cannot start with, with the reason."""
 
 
 def one_line(error: Exception) -> str:
@@ -157,7 +153,7 @@ class TrackerNode(LifecycleNode):
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
 
-        self.image_topic = self.resolve_topic_name("image")
+        self.image_topic = self.resolve_topic_name(IMAGE_TOPIC)
         # As image_transport names it: relative to the (remapped) image topic.
         self.compressed_topic = self.image_topic.rstrip("/") + "/compressed"
         self.tracking: core.TrackingCore | None = None

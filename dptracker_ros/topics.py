@@ -8,3 +8,6 @@ GROUND_TRUTH_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
 DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 
 STATE_NAMES = {Track.STATE_IDLE: "IDLE", Track.STATE_TRACKING: "TRACKING", Track.STATE_LOST: "LOST"}
+
+# The camera topic of the bare node and of the launch file: relative, so it resolves in the node's namespace.
+IMAGE_TOPIC = "image"

@@ -3,9 +3,10 @@
   ros2 launch dptracker_ros dptracker.launch.py image:=/camera/image_raw bag_path:=/data/run1
   ros2 launch dptracker_ros dptracker.launch.py namespace:=uav2 image:=/uav2/camera/image_raw
   ros2 launch dptracker_ros dptracker.launch.py autostart:=false   # then configure/activate via ~/change_state
-  ros2 launch dptracker_ros dptracker.launch.py console:=true      # + the web console, URL in the log
+  ros2 launch dptracker_ros dptracker.launch.py console:=true      # + the web console, URL on the screen
 
-The compressed topic (subscribe_compressed) is <image>/compressed, as image_transport names it.
+The compressed topic (subscribe_compressed) is <image>/compressed, as image_transport names it. The
+default image topic is the bare node's: ``image`` in the node's namespace.
 """
 import os
 
@@ -16,6 +17,7 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 
+from dptracker_ros.topics import IMAGE_TOPIC
 from launch import LaunchDescription
 
 
@@ -23,7 +25,8 @@ def generate_launch_description():
     default_params = os.path.join(get_package_share_directory('dptracker_ros'), 'config', 'dptracker.yaml')
     return LaunchDescription([
         DeclareLaunchArgument('namespace', default_value='', description='namespace of the node, e.g. uav1'),
-        DeclareLaunchArgument('image', default_value='/camera/image_raw', description='camera image topic'),
+        DeclareLaunchArgument('image', default_value=IMAGE_TOPIC,
+                              description='camera image topic (relative: in the namespace, as the bare node)'),
         DeclareLaunchArgument('params_file', default_value=default_params, description='node parameters'),
         DeclareLaunchArgument('checkpoint', default_value='', description='weights; empty: bundled model'),
         DeclareLaunchArgument('bag_path', default_value='', description='record to this bag; empty: off'),

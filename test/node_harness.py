@@ -6,6 +6,7 @@
 subscriptions and clients for the node's interfaces.
 """
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -29,6 +30,12 @@ def moving_block_frame(index: int, height: int = FRAME_SIZE[0], width: int = FRA
 
 
 TARGET_BOX = (280.0, 200.0, 60.0, 60.0)   # the block in frame 0
+# What a clean start, track and stop must never print: tracebacks, Python warnings, OpenCV's warnings.
+NOISE = re.compile(r"Traceback|\w+Warning:|\[ WARN:|^WARN:|imwrite_", re.MULTILINE)
+
+
+def noise_lines(text: str) -> list[str]:
+    return [line for line in text.splitlines() if NOISE.search(line)]
 
 
 class NodeProcess:

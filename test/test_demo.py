@@ -11,6 +11,8 @@ from dptracker_core.tracker import Tracker, TrackerConfig
 from dptracker_ros.bag_report import read_bag
 from dptracker_ros.demo import read_clip
 
+from node_harness import noise_lines
+
 pytestmark = pytest.mark.ros
 
 
@@ -29,6 +31,7 @@ def test_demo_matches_the_tracker_run_directly(venv_python, tuned_checkpoint, tm
                       "--rate", 3)
     assert result.returncode == 0, result.stderr[-2000:]
     assert "=== DPTracker demo summary ===" in result.stdout
+    assert noise_lines(result.stdout + result.stderr) == []
     summary = json.loads((out / "summary.json").read_text())
     for key in ("bag", "cle_plot", "contact_sheet"):
         assert (out / summary[key].split(str(out) + "/")[-1]).exists(), key

@@ -96,3 +96,53 @@ def test_autostart_reaches_active_and_the_shutdown_transition_closes_the_bag(tin
         finally:
             peer.close()
         assert node.stop() == 0
+
+
+ALL_TRANSITION_IDS = sorted({value for name, value in vars(__import__("lifecycle_msgs.msg", fromlist=["Transition"])
+                                                            .Transition).items() if name.startswith("TRANSITION_")})
+
+
+def _refuses_every_unavailable_transition(lifecycle, peer, node, available: set[int], state: str) -> None:
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+
+    for transition_id in ALL_TRANSITION_IDS:
+        if transition_id in available:
+            continue
+        response = peer.call(lifecycle.change_client, ChangeState.Request(transition=Transition(id=transition_id)),
+                             node)
+        assert not response.success, f"transition {transition_id} accepted in {state}"
+        assert node.running() and lifecycle.state(node) == state
+    bogus = peer.call(lifecycle.change_client, ChangeState.Request(transition=Transition(label="fly")), node)
+    assert not bogus.success and lifecycle.state(node) == state
+
+
+def test_no_transition_request_kills_the_node_and_a_track_goes_on(tiny_checkpoint, tmp_path):
+    from lifecycle_msgs.msg import Transition as T
+
+    with NodeProcess(tmp_path / "node.log", autostart=False, checkpoint=tiny_checkpoint,
+                     image_qos="reliable") as node:
+        peer = RosPeer()
+        try:
+            lifecycle = Lifecycle(peer)
+            lifecycle.wait_ready(node)
+            _refuses_every_unavailable_transition(
+                lifecycle, peer, node, {T.TRANSITION_CONFIGURE, T.TRANSITION_UNCONFIGURED_SHUTDOWN}, "unconfigured")
+            assert lifecycle.change("CONFIGURE", node)
+            _refuses_every_unavailable_transition(
+                lifecycle, peer, node, {T.TRANSITION_ACTIVATE, T.TRANSITION_CLEANUP, T.TRANSITION_INACTIVE_SHUTDOWN},
+                "inactive")
+            assert lifecycle.change("ACTIVATE", node)
+            peer.wait_ready(node)
+            track_id = _tracks_again(peer, node)
+            _refuses_every_unavailable_transition(
+                lifecycle, peer, node, {T.TRANSITION_DEACTIVATE, T.TRANSITION_ACTIVE_SHUTDOWN}, "active")
+            later = peer.publish_and_wait_track(peer.image_message(moving_block_frame(2)), node)
+            assert later.track_id == track_id and later.state != later.STATE_IDLE
+            assert lifecycle.change("ACTIVE_SHUTDOWN", node) and lifecycle.state(node) == "finalized"
+            _refuses_every_unavailable_transition(lifecycle, peer, node, set(), "finalized")
+        finally:
+            peer.close()
+        assert node.stop() == 0
+    output = node.output()
+    assert "Traceback" not in output and "refused lifecycle transition id 1: not available in state 'active'" in output

@@ -18,6 +18,7 @@ import json
 import logging
 import os
 import pathlib
+import warnings
 
 import torch
 from torch import nn
@@ -104,6 +105,10 @@ def read_manifest(directory: str | os.PathLike) -> dict:
 def quiet_exporter():
     for name in ("torch.onnx", "torch.export", "torch._dynamo"):
         logging.getLogger(name).setLevel(logging.ERROR)
+    # torch 2.13's own exporter copies pytree specs through a class it has deprecated; nothing of
+    # ours uses it, and the warning would reach every user of a first start.
+    warnings.filterwarnings("ignore", message=r"`isinstance\(treespec, LeafSpec\)` is deprecated",
+                            category=FutureWarning)
 
 
 def export_template_graph(model: DPTracker, path: pathlib.Path) -> tuple[torch.Tensor, ...]:

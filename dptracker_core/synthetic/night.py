@@ -682,9 +682,11 @@ def write_clip(frame_dir: str | Path, sequence: NightSequence, boxes_path: str |
     frame_dir = Path(frame_dir)
     frame_dir.mkdir(parents=True, exist_ok=True)
     Path(boxes_path).parent.mkdir(parents=True, exist_ok=True)
+    # OpenCV warns about a flag its encoder does not know: the quality goes to JPEG files only.
+    flags = [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality] if suffix.lower() in (".jpg", ".jpeg") else []
     for index, frame in enumerate(sequence, start=1):
         path = frame_dir / f"{index:05d}{suffix}"
-        if not cv2.imwrite(str(path), cv2.cvtColor(frame, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality]):
+        if not cv2.imwrite(str(path), cv2.cvtColor(frame, cv2.COLOR_RGB2BGR), flags):
             raise OSError(f"could not write {path}")
     write_boxes(boxes_path, sequence.boxes)
     return frame_dir
