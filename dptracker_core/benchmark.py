@@ -4,7 +4,10 @@ All trackers run on the same synthetic 640x480 night sequence, each in its own
 child process (so that its peak RSS and thread settings are its own), timing the
 whole per-frame call: crop, network, box. Figures are medians and 95th
 percentiles of milliseconds per frame; ``x_csrt`` is CSRT's median time divided
-by the tracker's, from the same run. Reduced-precision runs also report their
+by the tracker's, from the same run. The roofline columns say how far each path is from the
+hardware: its network's multiply-accumulates (counted once per variant on the first search crop,
+with torch's FLOP counter) per second, against this machine's fp32 matrix-multiply rate on T's
+block shapes, measured in the same run on one thread and scaled by the path's thread count. Reduced-precision runs also report their
 largest box deviation from the fp32 run of the same variant and the largest
 forward-output error against torch fp32 on the first search crop.
 """
@@ -72,6 +75,9 @@ class BenchResult:
     forward_max_error: float | None = None
     x_csrt: float | None = None
     path: str = ""                  # the backend and precision that ran (resolves "auto")
+    threads: int = 1
+    gflops: float | None = None            # the network's achieved GFLOP/s (2 FLOP per MAC)
+    roofline_percent: float | None = None  # of threads x the one-thread matmul rate
 
 
 GROUND_TRUTH_FILE = "groundtruth.txt"
@@ -107,18 +113,64 @@ def _peak_rss_mb() -> float:
     raise RuntimeError("no VmHWM in /proc/self/status")
 
 
-def _run_config(spec: str, directory: str, checkpoints: dict, threads: int, queue) -> None:
+# T's block products at batch 1: 64 + 256 tokens of 192 channels (qkv, projection, MLP in and out).
+MATMUL_SHAPES = ((320, 192, 576), (320, 192, 192), (320, 192, 768), (320, 768, 192))
+
+
+def matmul_gflops(seconds: float = 1.0) -> float:
+    """This CPU's one-thread fp32 matrix-multiply rate on ``MATMUL_SHAPES``, GFLOP/s (best of 5 rounds)."""
+    import torch
+
+    torch.set_num_threads(1)
+    operands = [(torch.randn(m, k), torch.randn(k, n)) for m, k, n in MATMUL_SHAPES]
+    flops = sum(2 * m * k * n for m, k, n in MATMUL_SHAPES)
+    best = 0.0
+    for _ in range(5):
+        start, repeats = time.perf_counter(), 0
+        while time.perf_counter() - start < seconds / 5:
+            for a, b in operands:
+                torch.mm(a, b)
+            repeats += 1
+        best = max(best, flops * repeats / (time.perf_counter() - start) / 1e9)
+    return best
+
+
+def search_flops(variant: str, checkpoint: str, directory: pathlib.Path) -> float:
+    """FLOPs (2 per multiply-accumulate) of one search forward on the sequence's first frame."""
+    import torch
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from .box_files import read_boxes
+    from .tracker import Tracker
+
+    tracker = Tracker.from_checkpoint(checkpoint, variant=variant, backend="torch")
+    box = read_boxes(directory / GROUND_TRUTH_FILE)[0]
+    tracker.initialize(next(_frames(directory)), box)
+    with torch.inference_mode(), FlopCounterMode(display=False) as counter:
+        tracker.track(next(_frames(directory)))
+    return float(counter.get_total_flops())
+
+
+def _threads_for(requested: int | str, config: BenchConfig) -> int:
+    from .tracker.paths import inference_threads
+
+    # OpenCV trackers get the count of the default path, so that they compete on equal terms.
+    return inference_threads(requested, "openvino" if config.is_opencv else config.parts[1])
+
+
+def _run_config(spec: str, directory: str, checkpoints: dict, requested_threads: int | str, queue) -> None:
     """Child process: track the whole sequence with one configuration."""
     import cv2
 
     from .box_files import read_boxes
 
+    config = BenchConfig(spec)
+    threads = _threads_for(requested_threads, config)
     cv2.setNumThreads(threads)
     directory = pathlib.Path(directory)
     ground_truth = read_boxes(directory / GROUND_TRUTH_FILE)
     frames = _frames(directory)
     first = next(frames)
-    config = BenchConfig(spec)
     if config.is_opencv:
         from .baselines import OpenCVTracker
 
@@ -129,7 +181,8 @@ def _run_config(spec: str, directory: str, checkpoints: dict, threads: int, queu
         set_torch_threads(threads)
         tracker = Tracker.from_checkpoint(checkpoints[config.variant], variant=config.variant,
                                           backend=config.parts[1], device=config.device,
-                                          precision=config.precision, num_threads=threads)
+                                          precision=config.precision, num_threads=requested_threads)
+        threads = _threads_for(requested_threads, BenchConfig(f"{config.variant}:{tracker.path.backend}:fp32"))
     tracker.initialize(first, ground_truth[0])
     times, boxes = [], [list(ground_truth[0])]
     for image in frames:
@@ -145,7 +198,7 @@ def _run_config(spec: str, directory: str, checkpoints: dict, threads: int, queu
         forward_error = _forward_error(tracker, first, ground_truth[0], checkpoints[config.variant], config.variant)
     median = float(np.median(times))
     queue.put((BenchResult(spec, median, float(np.percentile(times, 95)), 1000 / median, peak_rss_mb, success,
-                           precision, forward_max_error=forward_error, path=path), boxes))
+                           precision, forward_max_error=forward_error, path=path, threads=threads), boxes))
 
 
 def _forward_error(tracker, image, box, checkpoint, variant) -> float:
@@ -182,14 +235,18 @@ def _default_checkpoint(variant: str, directory: pathlib.Path) -> str:
     return str(path)
 
 
-def run(configs, num_frames: int, seed: int, threads: int, checkpoints: dict) -> list[BenchResult]:
+def run(configs, num_frames: int, seed: int, threads: int | str, checkpoints: dict) -> tuple[list[BenchResult], float]:
+    """The results of ``configs``, and the one-thread matmul rate (GFLOP/s) they are measured against."""
     context = multiprocessing.get_context("spawn")
-    results, boxes = [], {}
+    results, boxes, flops = [], {}, {}
     with tempfile.TemporaryDirectory(prefix="dptracker_bench_") as tmp:
         directory = pathlib.Path(tmp)
         _write_sequence(directory, num_frames, seed)
         for variant in {BenchConfig(c).variant for c in configs} - {"opencv"}:
             checkpoints.setdefault(variant, _default_checkpoint(variant, directory))
+            flops[variant] = search_flops(variant, checkpoints[variant], directory)
+        rate = matmul_gflops()
+        print(f"fp32 matrix multiply, one thread, T's block shapes: {rate:.1f} GFLOP/s", flush=True)
         for spec in configs:
             queue = context.Queue()
             child = context.Process(target=_run_config, args=(spec, tmp, checkpoints, threads, queue))
@@ -204,33 +261,40 @@ def run(configs, num_frames: int, seed: int, threads: int, checkpoints: dict) ->
         if csrt:
             result.x_csrt = csrt.median_ms / result.median_ms
         config = BenchConfig(result.name)
+        if not config.is_opencv and config.device == "cpu":
+            result.gflops = flops[config.variant] / (result.median_ms / 1000) / 1e9
+            result.roofline_percent = 100 * result.gflops / (rate * result.threads)
         fp32 = config.fp32_twin if config.fp32_twin in boxes else f"{config.variant}:torch:fp32"
         if result.path and not result.path.endswith("fp32") and fp32 in boxes:
             result.max_box_deviation_px = float(np.abs(boxes[result.name] - boxes[fp32]).max())
-    return results
+    return results, rate
 
 
-HEADER = (f"{'tracker':<22}{'path':<18}{'median ms':>10}{'p95 ms':>9}{'FPS':>8}{'RSS MB':>8}{'AUC %':>7}{'P@20 %':>8}"
-          f"{'x CSRT':>8}{'box dev px':>11}{'fwd err':>9}")
+HEADER = (f"{'tracker':<22}{'path':<18}{'thr':>4}{'median ms':>10}{'p95 ms':>9}{'FPS':>8}{'RSS MB':>8}{'AUC %':>7}"
+          f"{'P@20 %':>8}{'x CSRT':>8}{'GFLOP/s':>8}{'% roof':>7}{'box dev px':>11}{'fwd err':>9}")
 
 
 def format_row(r: BenchResult) -> str:
     def optional(value, width, fmt):
         return f"{value:>{width}{fmt}}" if value is not None else f"{'-':>{width}}"
 
-    return (f"{r.name:<22}{r.path:<18}{r.median_ms:>10.2f}{r.p95_ms:>9.2f}{r.fps:>8.1f}{r.peak_rss_mb:>8.0f}"
-            f"{r.success_auc:>7.1f}{r.precision_20px:>8.1f}{optional(r.x_csrt, 8, '.2f')}"
+    return (f"{r.name:<22}{r.path:<18}{r.threads:>4}{r.median_ms:>10.2f}{r.p95_ms:>9.2f}{r.fps:>8.1f}"
+            f"{r.peak_rss_mb:>8.0f}{r.success_auc:>7.1f}{r.precision_20px:>8.1f}{optional(r.x_csrt, 8, '.2f')}"
+            f"{optional(r.gflops, 8, '.1f')}{optional(r.roofline_percent, 7, '.0f')}"
             f"{optional(r.max_box_deviation_px, 11, '.3f')}{optional(r.forward_max_error, 9, '.2e')}")
 
 
 def cpu_description() -> str:
-    """lscpu's model name and whether the CPU has AMX and AVX-512 BF16 (speed figures depend on them)."""
+    """lscpu's model name and whether the CPU has AMX, AVX-512, AVX-512 VNNI and BF16 (speed depends on them)."""
     from .tracker.paths import cpu_flags
 
     model = next((line.split(":", 1)[1].strip() for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines()
                   if line.startswith("model name")), "unknown CPU")
     flags = cpu_flags()
-    return f"{model}, AMX {'yes' if 'amx_bf16' in flags else 'no'}, AVX512-BF16 {'yes' if 'avx512_bf16' in flags else 'no'}"
+    def has(flag):
+        return "yes" if flag in flags else "no"
+    return (f"{model}, AMX {has('amx_bf16')}, AVX512F {has('avx512f')}, AVX512-VNNI {has('avx512_vnni')}, "
+            f"AVX512-BF16 {has('avx512_bf16')}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -240,7 +304,8 @@ def main(argv: list[str] | None = None) -> int:
                              "(default: a CPU set, plus torch on CUDA if present)")
     parser.add_argument("--frames", type=int, default=200)
     parser.add_argument("--seed", type=int, default=2026)
-    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--threads", type=lambda v: v if v == "auto" else int(v), default="auto",
+                        help="inference threads: auto (as the node: dptracker_core.tracker.paths) or a count")
     parser.add_argument("--checkpoint-t")
     parser.add_argument("--checkpoint-b")
     parser.add_argument("--json", type=pathlib.Path, help="also write the figures to this file")
@@ -251,13 +316,16 @@ def main(argv: list[str] | None = None) -> int:
     if args.configs is None and torch.cuda.is_available():
         configs += ["t:torch:fp32@cuda", "b:torch:fp32@cuda"]
     checkpoints = {k: v for k, v in (("t", args.checkpoint_t), ("b", args.checkpoint_b)) if v}
-    print(f"{args.frames} frames of 640x480, {args.threads} CPU thread(s), {cpu_description()}\n{HEADER}", flush=True)
-    results = run(configs, args.frames, args.seed, args.threads, checkpoints)
+    cpu = cpu_description()
+    print(f"{args.frames} frames of 640x480, threads {args.threads}, {cpu}\n{HEADER}", flush=True)
+    results, rate = run(configs, args.frames, args.seed, args.threads, checkpoints)
     print("\nwith ratios to CSRT and deviations from fp32:\n" + HEADER)
     for result in results:
         print(format_row(result))
     if args.json:
-        args.json.write_text(json.dumps([dataclasses.asdict(r) for r in results], indent=1))
+        args.json.write_text(json.dumps({"cpu": cpu, "command": "dptracker-bench " + " ".join(argv or sys.argv[1:]),
+                                         "matmul_gflops_one_thread": rate,
+                                         "results": [dataclasses.asdict(r) for r in results]}, indent=1))
     return 0
 
 

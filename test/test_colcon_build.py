@@ -1,4 +1,4 @@
-"""The repository builds as two packages in a colcon workspace (the README's recipe).
+"""The repository builds as two packages in a colcon workspace (docs/node.md's recipe).
 
 colcon does not look for packages inside a package folder, so the nested
 dptracker_interfaces is given as a base path of its own.

@@ -1,4 +1,4 @@
-"""Latency of dptracker-node under a 30 Hz 640x480 camera (a benchmark, not a test).
+"""Latency of dptracker-node under a 640x480 camera (a benchmark, not a test).
 
 Run inside the private network namespace, e.g.
 
@@ -125,11 +125,12 @@ def main() -> int:
         command = [str(NODE), "--ros-args", "-p", f"checkpoint:={checkpoint}"]
         for extra in args.node_arg:
             command += ["-p", extra]
+        launched = time.monotonic()
         node = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         rclpy.init()
         bench = Bench()
         try:
-            return run(bench, node, args)
+            return run(bench, node, args, launched)
         finally:
             node.terminate()
             node.wait(30)
@@ -137,7 +138,7 @@ def main() -> int:
             rclpy.try_shutdown()
 
 
-def run(bench: Bench, node: subprocess.Popen, args) -> int:
+def run(bench: Bench, node: subprocess.Popen, args, launched: float) -> int:
     frames = camera_frames()
     bench.spin_until(lambda: bench.publisher.get_subscription_count() > 0 and bench.init_client.service_is_ready()
                      and bench.node.count_publishers("/dptracker/track") > 0, 120, "dptracker-node")
@@ -154,6 +155,7 @@ def run(bench: Bench, node: subprocess.Popen, args) -> int:
     bench.spin_until(future.done, 30, "initialize")
     if not future.result().success:
         raise SystemExit(f"initialize refused: {future.result().message}")
+    first_box_s = time.monotonic() - launched   # the answer comes with the init frame's box
     rss_before = process.memory_info().rss
 
     period = 1.0 / args.rate
@@ -183,6 +185,8 @@ def run(bench: Bench, node: subprocess.Popen, args) -> int:
     print(f"tracks received: {len(latency)} ({len(latency) / args.seconds:.1f} fps); "
           f"node: received {diagnostics.get('frames_received')}, processed {diagnostics.get('frames_processed')}, "
           f"dropped {diagnostics.get('frames_dropped')} (replaced before the worker took them)")
+    print(f"first box {first_box_s:.1f} s after launch; frames with a box: {len(latency)} of {published} "
+          f"({100 * len(latency) / max(published, 1):.1f} %); inference path {diagnostics.get('inference_path')}")
     print(f"latency (receive - stamp): median {median_ms(latency):.2f} ms, "
           f"p95 {np.percentile(latency, 95) * 1e3:.2f} ms")
     print(f"tracker's own median time (inference_median_ms): {inference_ms:.2f} ms; "

@@ -3,7 +3,7 @@
 
     .venv/bin/python tools/eval_bundled_model.py [--checkpoint PATH ...] [--image-root DIR] [--work DIR]
 
-Three sets, none of which training ever saw (see the README's model card):
+Three sets, none of which training ever saw (see docs/model-card.md):
 - ``RealDay``: real photographs and cut-outs held out by source (the Debian package mate-backgrounds
   and Tux Paint's vehicles/ and people/ stamps; tools/fetch_image_sources.sh downloads them) filmed by
   the scene generator's moving camera in daylight. Ground truth: the generator's exact boxes (the

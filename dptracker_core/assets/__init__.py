@@ -1,4 +1,4 @@
-"""Package data: the bundled default model (DPTracker-T; see the README's model card) and its accuracy gate."""
+"""Package data: the bundled default model (DPTracker-T; see docs/model-card.md) and its accuracy gate."""
 from pathlib import Path
 
 

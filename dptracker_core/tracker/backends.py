@@ -153,7 +153,7 @@ class OpenVinoBackend(GraphBackend):
 
 class OpenVinoSegmentedBackend(GraphBackend):
     """DPTracker-T in OpenVINO as a chain of graphs (``export.segments``), the gates decided between
-    them in fp32: the int8 path (stem and gated blocks quantized), or the same chain in fp32."""
+    them in fp32: the int8 path (the gated blocks quantized; stem, gates and head in fp32), or the same chain in fp32."""
 
     name = "openvino"
 

@@ -1,8 +1,7 @@
 """Which inference path (backend + precision) a tracker uses when asked for ``auto``.
 
-The paths, fastest first as measured by ``dptracker-bench`` on both CPU kinds of this project (an
-Intel Xeon with AMX and an AMD EPYC with AVX-512 BF16, one thread): OpenVINO bf16, OpenVINO fp32,
-onnxruntime fp32, torch fp32. A reduced-precision path is a candidate only when
+The paths, fastest first as measured by ``dptracker-bench`` on an Intel Xeon with AMX (one
+thread; docs/benchmarks/): OpenVINO bf16, OpenVINO fp32, onnxruntime fp32, torch fp32. A reduced-precision path is a candidate only when
 
 * the CPU has native bf16 arithmetic (``avx512_bf16`` or ``amx_bf16``; elsewhere a runtime would
   emulate it, slower than fp32), and
@@ -21,7 +20,7 @@ import json
 import os
 import pathlib
 
-# Fastest first (dptracker-bench, one thread; see the README's speed table).
+# Fastest first (dptracker-bench, one thread; docs/benchmarks/).
 PREFERENCE = (("openvino", "bf16"), ("openvino", "fp32"), ("onnxruntime", "fp32"), ("torch", "fp32"))
 REDUCED_PRECISIONS = ("bf16", "fp16")
 GATE_AUC_POINTS = 1.0

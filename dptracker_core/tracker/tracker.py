@@ -119,8 +119,8 @@ def set_torch_threads(num_threads: int) -> None:
     """Run torch on ``num_threads`` intra-op threads in this whole process (``torch.set_num_threads``).
 
     A process-wide setting, so the tracker never makes it itself: the node and the benchmark
-    call this for the torch backend (one thread: on two cores a second one spins against ROS and
-    runs slower). The onnxruntime and OpenVINO backends take their own ``num_threads``.
+    call this for the torch backend, with ``paths.inference_threads``. The onnxruntime and
+    OpenVINO backends take their own ``num_threads``.
     """
     if num_threads < 1:
         raise ValueError(f"num_threads must be at least 1, got {num_threads}")
