@@ -46,7 +46,7 @@ def test_unwritable_bag_path_and_initialize_before_frames(tiny_checkpoint, tmp_p
 
 
 @pytest.mark.parametrize("parameters, reason", [
-    ({"num_threads": 0}, "num_threads out of range"),
+    ({"num_threads": 0}, "num_threads must be 'auto' or a positive integer, got 0"),
     ({"score_threshold": "abc"}, "'score_threshold' to 'abc' of type 'STRING', expecting type 'DOUBLE'"),
     ({"device": "bogus"}, "device string: bogus"),
     ({"score_threshold": 0.5}, "score_threshold 0.5 must not exceed found_score_threshold 0.4"),
