@@ -390,7 +390,9 @@ class TrackingCore:
             return
         waited_s = time.monotonic() - frame.received_at   # for the worker, busy with the previous frame
         settings = self._apply_settings()
+        decode_started = time.perf_counter()
         converted = self._convert(frame)
+        decode_s = time.perf_counter() - decode_started
         if converted is None:
             self.stats.frame_rejected()
             return
@@ -413,15 +415,21 @@ class TrackingCore:
         inference_s = time.perf_counter() - started
         with self._cond:
             self._last_state = result.state
+        stages = {"decode": decode_s}
+        if (timing := getattr(self.tracker, "timing", None)) is not None:
+            stages.update(crop=timing.crop_s, network=timing.network_s, box=timing.box_s)
         self._publish(frame, converted, TrackOutput(track_id, result.state, tuple(result.box), result.score),
-                      settings, inference_s, waited_s)
+                      settings, inference_s, waited_s, stages)
 
     def _publish(self, frame: ReceivedFrame, converted, output: TrackOutput, settings: Settings,
-                 inference_s: float | None, waited_s: float | None) -> None:
+                 inference_s: float | None, waited_s: float | None, stages: dict[str, float] | None = None) -> None:
+        publish_started = time.perf_counter()
         self._outputs.publish_track(frame, converted.image, converted.color, output, settings)
+        if stages is not None:
+            stages["publish"] = time.perf_counter() - publish_started   # the Track, debug image, bag
         self._last_processed_stamp = frame.stamp_ns
         self.stats.frame_processed((self._outputs.now_ns() - frame.stamp_ns) * 1e-9, inference_s,
-                                   output.score if output.track_id else None, waited_s)
+                                   output.score if output.track_id else None, waited_s, stages)
         if output.track_id:
             match = self.matcher.add_prediction(frame.stamp_ns,
                                                 Prediction(output.track_id, output.box, frame.msg.header))

@@ -45,6 +45,7 @@ class TrackStatistics:
         self._inference = collections.deque(maxlen=window)
         self._queue_wait = collections.deque(maxlen=window)
         self._ros_overhead = collections.deque(maxlen=window)
+        self._stages = collections.defaultdict(lambda: collections.deque(maxlen=window))
         self.score = float("nan")
         self._cle: list[float] = []
         self._successes = 0
@@ -59,11 +60,14 @@ class TrackStatistics:
             self.frames_rejected += 1
 
     def frame_processed(self, latency_s: float, inference_s: float | None, score: float | None,
-                        waited_s: float | None = None) -> None:
+                        waited_s: float | None = None, stages: dict[str, float] | None = None) -> None:
         """One published frame: ``latency_s`` from image stamp to publish, ``inference_s`` in the tracker,
         ``waited_s`` for the busy worker. ``inference_s``/``score`` are None without a track; the
-        rest of the latency is the ROS layer's share (transport, conversion, publishing)."""
+        rest of the latency is the ROS layer's share (transport, conversion, publishing).
+        ``stages``: seconds per step of the frame (decode, crop, network, box, publish)."""
         with self._lock:
+            for stage, seconds in (stages or {}).items():
+                self._stages[stage].append(seconds)
             self.frames_processed += 1
             self._processed_at.append(self._clock())
             self._latency.append(latency_s)
@@ -103,6 +107,7 @@ class TrackStatistics:
                 "queue_wait_median_ms": percentile_ms(self._queue_wait, 50),
                 "ros_overhead_median_ms": percentile_ms(self._ros_overhead, 50),
                 "ros_overhead_p95_ms": percentile_ms(self._ros_overhead, 95),
+                **{f"{stage}_median_ms": percentile_ms(seconds, 50) for stage, seconds in self._stages.items()},
                 "frames_received": self.frames_received,
                 "frames_processed": self.frames_processed,
                 "frames_dropped": self.frames_dropped,

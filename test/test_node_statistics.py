@@ -31,7 +31,8 @@ def test_counters_timing_and_track_errors():
     stats.frame_rejected()
     for latency_ms in range(1, 21):   # window keeps the last 10: 11..20 ms
         clock.now += 0.1
-        stats.frame_processed(latency_ms / 1e3, 0.005, 0.8, waited_s=0.002)
+        stats.frame_processed(latency_ms / 1e3, 0.005, 0.8, waited_s=0.002,
+                              stages={"decode": 0.001, "network": latency_ms / 1e4})
     stats.start_track()
     stats.error_measured(box_error((0, 0, 10, 10), (3, 4, 10, 10), 20))
     stats.error_measured(box_error((0, 0, 10, 10), (30, 40, 10, 10), 20))
@@ -44,6 +45,7 @@ def test_counters_timing_and_track_errors():
     assert summary["inference_median_ms"] == pytest.approx(5.0)
     assert summary["queue_wait_median_ms"] == pytest.approx(2.0)
     assert summary["ros_overhead_median_ms"] == pytest.approx(15.5 - 2 - 5)
+    assert summary["decode_median_ms"] == pytest.approx(1.0) and summary["network_median_ms"] == pytest.approx(1.55)
     assert summary["cle_mean_px"] == pytest.approx(27.5) and summary["success_rate"] == 0.5
     clock.now += 5
     assert stats.fps() == 0.0   # nothing processed lately

@@ -1,5 +1,6 @@
 """The tracker against the official tracker's boxes and crops, and its input checks."""
 import json
+import time
 
 import cv2
 import numpy as np
@@ -191,3 +192,13 @@ def test_checkpoint_carries_its_tracker_settings(tmp_path, tiny_checkpoint):
         save_checkpoint(path, build_model("t", mine=False), tracker=settings)
         with pytest.raises(CheckpointError, match=reason.replace("(", r"\(").replace("]", r"\]")):
             Tracker.from_checkpoint(path, backend="torch")
+
+
+def test_track_says_where_its_time_went(tiny_tracker, reference_frames, reference_init_box):
+    tiny_tracker.initialize(reference_frames[0], reference_init_box)
+    started = time.perf_counter()
+    tiny_tracker.track(reference_frames[1])
+    elapsed = time.perf_counter() - started
+    timing = tiny_tracker.timing
+    assert all(part > 0 for part in timing) and timing.network_s > timing.crop_s
+    assert sum(timing) <= elapsed

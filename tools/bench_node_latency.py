@@ -196,6 +196,9 @@ def run(bench: Bench, node: subprocess.Popen, args, launched: float) -> int:
     print(f"per frame, stamp-to-publish latency - worker wait - inference (the ROS layer, node's last 300 "
           f"frames): median {diagnostics.get('ros_overhead_median_ms')} ms, "
           f"p95 {diagnostics.get('ros_overhead_p95_ms')} ms")
+    stages = ("decode", "crop", "network", "box", "publish")
+    print("per frame, medians in the node: " + ", ".join(
+        f"{stage} {float(diagnostics.get(f'{stage}_median_ms', 'nan')):.2f} ms" for stage in stages))
     print(f"latency over time: first 10 s median {median_ms(first10):.2f} ms, "
           f"last 10 s median {median_ms(last10):.2f} ms")
     print(f"node RSS: {rss_before / 2**20:.1f} MiB after init, {(rss_warm or rss_after) / 2**20:.1f} MiB at 5 s "

@@ -14,6 +14,8 @@ import enum
 import math
 import os
 import threading
+import time
+import typing
 from collections.abc import Callable, Mapping, Sequence
 
 import cv2
@@ -91,6 +93,14 @@ def stored_tracker_config(path: str | os.PathLike, **overrides) -> TrackerConfig
     """The tracker settings saved with the weights at ``path`` (defaults where it has none; the
     official checkpoints have none), with ``overrides`` on top."""
     return _stored_config(read_checkpoint(path), path, **overrides)
+
+
+class TrackTiming(typing.NamedTuple):
+    """Where one ``track()`` spent its time, seconds."""
+
+    crop_s: float      # crop, colour order and normalisation of the search region
+    network_s: float   # the backend's forward pass
+    box_s: float       # window, peak box mapped back, clipping, state
 
 
 @dataclasses.dataclass(frozen=True)
@@ -179,6 +189,7 @@ class Tracker:
         self._template_input = None   # the normalised template crop, for a backend adopted mid-track
         self._ce_mask = None
         self.prepared: PreparedBackend | None = None
+        self.timing: TrackTiming | None = None     # of the last track()
         self._image_shape = None
         self.state: list[float] | None = None
         self.track_state = TrackState.IDLE
@@ -281,8 +292,12 @@ class Tracker:
             raise TrackerNotInitializedError("track() called before initialize(image, box)")
         self._check_image(image, color)
         height, width = image.shape[:2]
+        started = time.perf_counter()
         crop = sample_target(image, self.state, self._search_factor(), self.config.search_size)
-        peak = self.backend.predict(self._template, self.network_input(crop.patch, color), self._ce_mask)
+        search = self.network_input(crop.patch, color)
+        cropped = time.perf_counter()
+        peak = self.backend.predict(self._template, search, self._ce_mask)
+        predicted = time.perf_counter()
         response = self.window * peak.score_map
         pred_box = (peak.box.view(-1, 4).mean(dim=0) * self.config.search_size / crop.resize_factor).tolist()
         box = map_box_back(self.state, pred_box, self.config.search_size, crop.resize_factor)
@@ -291,6 +306,7 @@ class Tracker:
         self.state = clip_box(box, height, width, margin=self.config.clip_margin)
         score = float(response.max())
         self._update_state(score)
+        self.timing = TrackTiming(cropped - started, predicted - cropped, time.perf_counter() - predicted)
         return TrackResult(tuple(self.state), score, self.track_state)
 
     def _update_state(self, score: float) -> None:
