@@ -138,6 +138,10 @@ class TrackingCore:
         self._counters = collections.Counter()   # time_base_resets, frames_out_of_order, worker_errors, ...
         self._worker = threading.Thread(target=self._work, name="dptracker-worker", daemon=True)
         self._last_processed_stamp = -1       # worker only
+        # A backend exported in the background wakes the worker, which adopts it even without frames.
+        self._backend_ready = False
+        if (prepared := getattr(tracker, "prepared", None)) is not None:
+            prepared.add_done_callback(self._wake_for_backend)
 
     # lifetime ---------------------------------------------------------------------
 
@@ -183,6 +187,11 @@ class TrackingCore:
                 request.answer(f"stopped: {reason}")
 
     # executor side: store and wake ----------------------------------------------
+
+    def _wake_for_backend(self) -> None:
+        with self._cond:
+            self._backend_ready = True
+            self._cond.notify()
 
     def update_settings(self, settings: Settings) -> None:
         with self._cond:
@@ -242,6 +251,11 @@ class TrackingCore:
         """The tracker's inference path now (it changes once the background export is adopted)."""
         return self.tracker.path
 
+    def next_inference_path(self):
+        """The path being exported in the background, to be adopted once ready; None when there is none."""
+        prepared = getattr(self.tracker, "prepared", None)
+        return prepared.path if prepared is not None else None
+
     def health(self) -> Health:
         """Level, message and key values for /diagnostics."""
         summary = self.stats.summary()
@@ -268,9 +282,11 @@ class TrackingCore:
     def _work(self) -> None:
         while True:
             with self._cond:
-                self._cond.wait_for(lambda: self._stopping or self._requests or self._waiting_frame)
+                self._cond.wait_for(lambda: self._stopping or self._requests or self._waiting_frame
+                                    or self._backend_ready)
                 if self._stopping:
                     return
+                self._backend_ready = False
                 request, frame, superseded = None, None, False
                 if self._requests:
                     request = self._requests.popleft()
@@ -278,12 +294,14 @@ class TrackingCore:
                     superseded = isinstance(request, _Initialize) and any(
                         isinstance(r, _Initialize)
                         for r in itertools.takewhile(lambda r: not isinstance(r, _Stop), self._requests))
-                else:
+                elif self._waiting_frame is not None:
                     frame, self._waiting_frame = self._waiting_frame, None
             if superseded:
                 request.answer(InitAnswer(False, "superseded by a newer initialize request", 0))
                 continue
             self._adopt_prepared_backend()
+            if request is None and frame is None:   # woken for the backend only
+                continue
             try:
                 if isinstance(request, _Initialize):
                     self._initialize(request)

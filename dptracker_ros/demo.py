@@ -51,8 +51,9 @@ CLIP_FRAMES = 150
 RATE_HZ = 10.0
 GROUND_TRUTH_FILE = "groundtruth.txt"
 
-# The node's first start exports the bundled model's graphs for the default (OpenVINO) path.
+# How long the node may take to come up (load the model, subscribe) on a busy machine.
 NODE_START_WAIT_S = 600
+EXPORT_WAIT_S = 900     # a first start of a model exports the default path's graphs (once per model and version)
 
 
 class DemoError(RuntimeError):
@@ -130,6 +131,22 @@ class Monitor:
                 raise DemoError(f"dptracker-node published no tracks within {timeout_s:.0f} s")
             self.spin(0.1)
 
+    def wait_for_final_inference_path(self, node: subprocess.Popen, timeout_s: float) -> None:
+        """Spin until the node runs its final inference path. A first start of a model tracks on torch at
+        once while it exports the default path's graphs; the demo's figures are the default path's."""
+        deadline, announced = time.monotonic() + timeout_s, False
+        while self.diagnostics.get("inference_path_next", "unknown") != "none":
+            if node.poll() is not None:
+                raise DemoError(f"dptracker-node exited with code {node.returncode}")
+            if time.monotonic() > deadline:
+                raise DemoError(f"dptracker-node did not finish exporting its graphs within {timeout_s:.0f} s")
+            upcoming = self.diagnostics.get("inference_path_next")
+            if upcoming not in (None, "none") and not announced:
+                announced = True
+                print(f"demo: first start of this model: the node tracks on torch and exports its {upcoming} "
+                      "graphs meanwhile (once per model); the flight starts when it has switched", flush=True)
+            self.spin(0.2)
+
     def spin(self, seconds: float) -> None:
         deadline = time.monotonic() + seconds
         while time.monotonic() < deadline:
@@ -169,9 +186,9 @@ def run_mission(source: Path, ground_truth: Path | None, box: str | None, checkp
         play_command = [_executable("dptracker-play"), str(source), "--rate", str(rate), "--qos", "reliable",
                         "--wait", str(NODE_START_WAIT_S), "--subscribers", str(2 if console is None else 3)]
         play_command += ["--ground-truth", str(ground_truth), "--init"] if ground_truth else ["--init-box", box]
-        print(f"demo: node starting, then playing {source} at {rate:g} Hz (a first start tracks on torch while "
-              f"it exports the default path's graphs, then switches to them)", flush=True)
+        print(f"demo: node starting, then playing {source} at {rate:g} Hz", flush=True)
         monitor.wait_for_track_publisher(node, NODE_START_WAIT_S)
+        monitor.wait_for_final_inference_path(node, EXPORT_WAIT_S)
         player = subprocess.Popen(play_command)
         last_report = time.monotonic()
         while player.poll() is None:

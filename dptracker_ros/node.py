@@ -423,8 +423,9 @@ class TrackerNode(LifecycleNode):
             level = max(level, core.WARN)
             message += f"; not recording: {recording_error}"
         if self.tracking is not None:
-            path = self.tracking.inference_path()
-            values = {**values, "inference_path": str(path), "inference_path_reason": path.reason}
+            path, upcoming = self.tracking.inference_path(), self.tracking.next_inference_path()
+            values = {**values, "inference_path": str(path), "inference_path_reason": path.reason,
+                      "inference_path_next": str(upcoming) if upcoming else "none"}
         values = {"lifecycle_state": label, **values,
                   "recording": (str(self.recorder.path) if self.recorder and not recording_error
                                 else recording_error or "off")}

@@ -302,3 +302,39 @@ def test_a_worker_that_dies_anyway_is_restarted_and_reported(running):
     tracking.frame_received(frame(3))
     assert outputs.wait_tracks(2)[-1][0] == 3
     assert not tracking.restart_worker_if_dead()
+
+
+def test_a_backend_made_in_the_background_is_adopted_without_waiting_for_a_frame():
+    from dptracker_core.tracker import PreparedBackend
+    from dptracker_core.tracker.paths import InferencePath
+
+    release = threading.Event()
+    tracker, outputs = FakeTracker(), Recorder()
+    exported = InferencePath("openvino", "fp32", "exported")
+    tracker.path = InferencePath("torch", "fp32", "while openvino fp32 is exported")
+    tracker.prepared = PreparedBackend(exported, lambda: release.wait(10) and "exported backend")
+    adopted = []
+
+    def switch():
+        if tracker.prepared is None or not tracker.prepared.done():
+            return None
+        adopted.append(tracker.prepared.result())
+        tracker.prepared, tracker.path = None, exported
+        return tracker.path
+    tracker.switch_to_prepared_backend = switch
+    tracking = make_core(tracker, outputs)
+    tracking.start()
+    try:
+        assert str(tracking.inference_path()) == "torch fp32"
+        release.set()
+        deadline = time.monotonic() + 5
+        while not adopted and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert adopted == ["exported backend"] and tracking.inference_path() == exported
+        deadline = time.monotonic() + 5
+        while not outputs.logs and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert any("switched from torch fp32 to openvino fp32" in message for _, message in outputs.logs)
+        assert outputs.tracks == []   # no frame was needed
+    finally:
+        tracking.close()

@@ -52,9 +52,10 @@ def track_for(peer, node, frames: int, first_index: int = 0):
     return response.track_id
 
 
-def inference_path(peer, node) -> str:
-    status = peer.wait_diagnostic("", node)
-    return {v.key: v.value for v in status.values}["inference_path"]
+def inference_paths(peer, node) -> tuple[str, str]:
+    """The path in use and the one being exported, from /diagnostics."""
+    values = {v.key: v.value for v in peer.wait_diagnostic("", node).values}
+    return values["inference_path"], values["inference_path_next"]
 
 
 def test_first_and_cached_start_track_at_once_stay_private(tiny_checkpoint, tmp_path):
@@ -70,7 +71,7 @@ def test_first_and_cached_start_track_at_once_stay_private(tiny_checkpoint, tmp_
             peer.wait_ready(node, timeout=60)
             assert "while openvino fp32 is exported" in node.output()
             track_id = track_for(peer, node, 3)      # tracked on torch, before the export is done
-            assert inference_path(peer, node) == "torch fp32"
+            assert inference_paths(peer, node) == ("torch fp32", "openvino fp32")
             deadline, index = time.monotonic() + 600, 4   # the switch comes with the first frame after the export
             while "switched from torch fp32 to openvino fp32" not in node.output():
                 assert time.monotonic() < deadline, node.output()
@@ -80,7 +81,7 @@ def test_first_and_cached_start_track_at_once_stay_private(tiny_checkpoint, tmp_
                 time.sleep(0.5)
             later = peer.publish_and_wait_track(peer.image_message(moving_block_frame(index % 40)), node)
             assert later.track_id == track_id and later.state != later.STATE_IDLE
-            assert inference_path(peer, node) == "openvino fp32"
+            assert inference_paths(peer, node) == ("openvino fp32", "none")
         finally:
             peer.close()
         assert node.stop() == 0

@@ -156,6 +156,11 @@ class PreparedBackend:
     def done(self) -> bool:
         return self._future.done()
 
+    def add_done_callback(self, callback: Callable[[], None]) -> None:
+        """``callback()`` once the backend is made or has failed (at once if it already has), on the
+        thread that made it."""
+        self._future.add_done_callback(lambda _future: callback())
+
     def result(self, timeout: float | None = None) -> InferenceBackend:
         return self._future.result(timeout)
 
