@@ -171,7 +171,7 @@ def test_image_folder_holds_only_training_media_in_the_library_sizes(images):
     backgrounds, objects = prepare_images.training_patterns(prepare_images.DEFAULT_CONFIG)
     library = ImageLibrary.from_patterns(images, backgrounds, objects)
     assert (len(library.backgrounds), len(library.objects)) == (2, 3)   # the opaque box survives the reader
-    assert max(max(b.shape[:2]) for b in library.backgrounds) == 768
+    assert max(max(b.shape[:2]) for b in library.backgrounds) == 640
     assert max(max(o.shape[:2]) for o in library.objects) <= 128
 
 

@@ -8,10 +8,11 @@ same patterns find them: backgrounds as JPEGs no larger than the side the image 
 them at, cut-outs through the library's own cut-out reader (cropped to their alpha) as PNGs.
 Held-out media never go in, whatever the patterns say.
 
-Sizes: the defaults (backgrounds at most 768 px, JPEG quality 75; cut-outs at most 128 px) keep the
-folder near 14 MB, so that the tree, this folder and a resume state fit in the 64 MiB that travel.
-The library itself loads backgrounds at up to 1024 px and cut-outs at up to 256 px; the network sees
-a target at about 64 px in its crops, so 128 px cut-outs change little of what it trains on.
+Sizes: the defaults (backgrounds at most 640 px, JPEG quality 75; cut-outs at most 128 px) keep the
+folder near 12 MB, so that the tree, this folder and a resume state fit in the 64 MiB that travel.
+The library itself loads backgrounds at up to 1024 px and cut-outs at up to 256 px; scenes enlarge
+the photographs 1.3 to 3 times either way, and the network sees a target at about 64 px in its
+crops, so the smaller copies change little of what it trains on.
 """
 from __future__ import annotations
 
@@ -100,7 +101,7 @@ def fresh_output(output: Path) -> None:
     output.mkdir(parents=True)
 
 
-def prepare(source: Path, output: Path, config: Path = DEFAULT_CONFIG, side: int = 768,
+def prepare(source: Path, output: Path, config: Path = DEFAULT_CONFIG, side: int = 640,
             quality: int = 75, object_side: int = 128) -> dict:
     source = source.expanduser()
     if not source.is_dir():
@@ -140,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--source", type=Path, default=DEFAULT_SOURCE, help="tools/fetch_image_sources.sh's folder")
     parser.add_argument("--output", type=Path, default=DEFAULT_OUTPUT)
     parser.add_argument("--config", type=Path, default=DEFAULT_CONFIG)
-    parser.add_argument("--side", type=int, default=768, help="longest side of a background")
+    parser.add_argument("--side", type=int, default=640, help="longest side of a background")
     parser.add_argument("--quality", type=int, default=75, help="JPEG quality of the backgrounds")
     parser.add_argument("--object-side", type=int, default=128, help="longest side of a cut-out")
     args = parser.parse_args(argv)

@@ -9,7 +9,9 @@ DPTracker-T (21.6 M parameters, 12.8 M of them the training-only MINE network) i
   (a few per cent error: the step sizes stay right); first moments are not kept, they rebuild
   within a few dozen steps (beta1 0.9) and start from zero, a gentle ramp instead of a restart;
 * the MINE statistics network starts afresh in every call (its loss weight is 1e-4);
-* counters, schedule, optimizer settings and RNG states.
+* counters, schedule, optimizer settings and RNG states;
+
+the last three in one zlib-compressed torch file (about 6 MB), the weights in two parts (17.7 MB).
 """
 from __future__ import annotations
 

@@ -20,6 +20,7 @@ import os
 import sys
 import tempfile
 import time
+import zlib
 from pathlib import Path
 
 import cv2
@@ -44,7 +45,7 @@ from dptracker_core.train.trainer import (
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "config" / "train_bundled.yaml"
 INFERENCE = "dptracker_t.pth"
-STATE = "state.pt"
+STATE = "state.pt.zlib"
 LOG = "train_log.jsonl"
 MINE_PREFIX = "global_stat_x."
 # The dry run: tiny scenes and city, two steps of batch 2, so that it takes seconds on a CPU.
@@ -71,7 +72,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--prerender-workers", type=int, default=15, help="processes that prerender the city")
     parser.add_argument("--lr", type=float, default=1e-4, help="peak learning rate (the bundled run's was 3e-4)")
     parser.add_argument("--warmup-steps", type=int, default=50)
-    parser.add_argument("--total-steps", type=int, default=3000, help="length of the whole cosine schedule")
+    parser.add_argument("--total-steps", type=int, default=1500,
+                        help="length of the whole cosine schedule, over as many calls as it takes")
     parser.add_argument("--steps", type=int, default=0, help="at most this many steps in this call (0: no limit)")
     parser.add_argument("--log-seconds", type=float, default=20.0, help="a log line this often")
     parser.add_argument("--seed", type=int, default=12, help="seed of the pair stream (the bundled run's: 11)")
@@ -113,7 +115,7 @@ def load_state(folder: Path | None) -> dict | None:
     if folder is None:
         return None
     manifest = rs.read_manifest(folder)
-    data = rs.read_parts(folder, manifest["state_parts"], rs.digests(manifest))
+    data = zlib.decompress(rs.read_parts(folder, manifest["state_parts"], rs.digests(manifest)))
     state = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
     return {**state, "manifest": manifest}
 
@@ -247,7 +249,8 @@ def write_outputs(trainer: Trainer, args: argparse.Namespace, start: Path, scrat
     inference_parts = rs.write_parts(inference.read_bytes(), args.out, INFERENCE)
     buffer = io.BytesIO()
     torch.save(resume_payload(trainer, args), buffer)
-    state_parts = rs.write_parts(buffer.getvalue(), args.out, STATE)
+    # The one-byte moments compress by about a third; the inference file stays as the tracker reads it.
+    state_parts = rs.write_parts(zlib.compress(buffer.getvalue(), 6), args.out, STATE)
     manifest = {"global_step": trainer.global_step, "total_steps": args.total_steps, "batch": args.batch,
                 "inference_parts": inference_parts, "state_parts": state_parts, "log": LOG,
                 "join": f"cat {INFERENCE}.* > {INFERENCE}", "summary": summary}
