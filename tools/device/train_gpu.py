@@ -192,6 +192,8 @@ class Progress:
         row = {"step": step, "elapsed_s": round(now - self.start, 1), "pairs_per_s": round(self.pairs / span, 1),
                "data_wait_share": round(self.wait / span, 3),
                **{k: (round(v, 6) if isinstance(v, float) else v) for k, v in status.items()}}
+        if torch.cuda.is_initialized():   # for sizing the batch
+            row["gpu_peak_memory_gb"] = round(torch.cuda.max_memory_allocated() / 2 ** 30, 2)
         self.mark, self.pairs, self.wait = now, 0, 0.0
         return row
 
@@ -304,6 +306,9 @@ def main(argv: list[str] | None = None) -> int:
         trainer = Trainer(trainer_config(args, weights, scratch))
         if state is not None:
             restore(trainer, state)
+        where = torch.cuda.get_device_name() if trainer.device.type == "cuda" else "the CPU"
+        print(f"[train_gpu] step {trainer.global_step} of {args.total_steps} on {where}, batch {args.batch}, "
+              f"set up in {time.monotonic() - start:.0f} s, training until {args.minutes:g} min", flush=True)
         with carry_log(args) as log_file:
             summary = train(trainer, args, deadline, start, log_file)
         summary["wall_s"] = round(time.monotonic() - start, 1)
