@@ -2,7 +2,9 @@
 
 The plot follows the real-world tests of the DPTracker paper (Fig. 6): the centre
 location error per frame, with the frames whose CLE is within the threshold
-(20 px) shaded. Writes ``cle.png``, ``summary.json`` and ``summary.txt`` to ``--out``.
+(20 px) shaded. Writes ``cle.png``, ``summary.json`` and ``summary.txt`` to ``--out``,
+and, when the bag holds ``~/target_direction``, ``bearing.png``: the target's azimuth
+and elevation from the camera over time.
 """
 from __future__ import annotations
 
@@ -17,12 +19,14 @@ import numpy as np
 from rosbags.rosbag2 import Reader
 from rosbags.rosbag2.errors import ReaderError
 
+from .camera_geometry import bearing
 from .conversions import stamp_to_ns
 from .recorder import dptracker_typestore
 from .topics import STATE_NAMES
 
 TRACK_TOPIC = "/dptracker/track"
 ERROR_TOPIC = "/dptracker/error"
+DIRECTION_TOPIC = "/dptracker/target_direction"
 
 
 @dataclass
@@ -39,9 +43,9 @@ class BagContents:
 def read_bag(path: Path, track_topic: str = TRACK_TOPIC, error_topic: str = ERROR_TOPIC) -> BagContents:
     typestore = dptracker_typestore()
     tracks, errors = [], {}
-    with Reader(path) as reader:
+    with Reader(path) as reader:   # (below: rosbags reads every connection when given none)
         connections = [c for c in reader.connections if c.topic in (track_topic, error_topic)]
-        for connection, _, raw in reader.messages(connections=connections):
+        for connection, _, raw in reader.messages(connections=connections) if connections else ():
             msg = typestore.deserialize_cdr(raw, connection.msgtype)
             stamp = stamp_to_ns(msg.header.stamp)
             if connection.topic == track_topic:
@@ -57,6 +61,21 @@ def read_bag(path: Path, track_topic: str = TRACK_TOPIC, error_topic: str = ERRO
                        np.array([t[4] for t in tracks], dtype=np.float64).reshape(-1, 4),
                        np.array([m[0] for m in matched], dtype=np.float64).reshape(-1),
                        np.array([m[1] for m in matched], dtype=np.float64).reshape(-1))
+
+
+def read_bearings(path: Path, topic: str = DIRECTION_TOPIC) -> tuple[np.ndarray, np.ndarray]:
+    """Stamps (ns) and (azimuth, elevation) in degrees of the target directions in the bag, in stamp order."""
+    typestore = dptracker_typestore()
+    rows = []
+    with Reader(path) as reader:
+        connections = [c for c in reader.connections if c.topic == topic]
+        for connection, _, raw in reader.messages(connections=connections) if connections else ():
+            msg = typestore.deserialize_cdr(raw, connection.msgtype)
+            vector = msg.vector
+            rows.append((stamp_to_ns(msg.header.stamp), *np.degrees(bearing(vector.x, vector.y, vector.z))))
+    rows.sort()
+    return (np.array([r[0] for r in rows], dtype=np.int64),
+            np.array([r[1:] for r in rows], dtype=np.float64).reshape(-1, 2))
 
 
 def summarize(contents: BagContents, cle_threshold: float) -> dict:
@@ -98,6 +117,8 @@ def summary_text(bag: Path, summary: dict) -> str:
         f"success rate (CLE <= {summary['cle_threshold_px']:g} px): {fmt(summary['success_rate'], '.1%')}",
         f"IoU mean: {fmt(summary['iou_mean'], '.3f')}; score mean: {fmt(summary['score_mean'], '.3f')}",
         f"duration: {summary['duration_s']:.2f} s; fps from stamps: {fmt(summary['fps_from_stamps'], '.2f')}",
+        f"frames with a target direction: {summary['frames_with_direction']}"
+        + (" (bearing.png)" if summary["frames_with_direction"] else ""),
     ]) + "\n"
 
 
@@ -139,6 +160,28 @@ def plot_cle(contents: BagContents, summary: dict, title: str, path: Path) -> No
     plt.close(figure)
 
 
+def plot_bearing(stamps_ns: np.ndarray, bearings_deg: np.ndarray, start_ns: int, title: str, path: Path) -> None:
+    """Azimuth and elevation of the target over time (s from ``start_ns``), one point per tracked frame."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    seconds = (stamps_ns - start_ns) * 1e-9
+    figure, axis = plt.subplots(figsize=(10, 4), dpi=120)
+    axis.plot(seconds, bearings_deg[:, 0], ".-", color="tab:blue", markersize=3, linewidth=1, label="azimuth (right +)")
+    axis.plot(seconds, bearings_deg[:, 1], ".-", color="tab:purple", markersize=3, linewidth=1,
+              label="elevation (up +)")
+    axis.axhline(0, color="black", linewidth=0.8)
+    axis.set_xlabel("time (s)")
+    axis.set_ylabel("bearing from the optical axis (deg)")
+    axis.set_title(f"{title}\n{len(stamps_ns)} frames with a target direction (TRACKING)", fontsize=10)
+    axis.grid(alpha=0.3)
+    axis.legend(loc="upper right", fontsize=8)
+    figure.tight_layout()
+    figure.savefig(path)
+    plt.close(figure)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="dptracker-bag-report", description=__doc__.split("\n\n")[0])
     parser.add_argument("bag", type=Path, help="rosbag2 folder recorded by dptracker-node (bag_path)")
@@ -146,9 +189,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cle-threshold", type=float, default=20.0, help="success threshold, px (default 20)")
     parser.add_argument("--track-topic", default=TRACK_TOPIC)
     parser.add_argument("--error-topic", default=ERROR_TOPIC)
+    parser.add_argument("--direction-topic", default=DIRECTION_TOPIC)
     args = parser.parse_args(argv)
     try:
         contents = read_bag(args.bag, args.track_topic, args.error_topic)
+        bearing_stamps, bearings = read_bearings(args.bag, args.direction_topic)
     except (ReaderError, OSError) as error:
         print(f"dptracker-bag-report: error: {args.bag}: {error}", file=sys.stderr)
         return 1
@@ -156,11 +201,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"dptracker-bag-report: error: {args.bag}: no {args.track_topic} messages", file=sys.stderr)
         return 1
     summary = summarize(contents, args.cle_threshold)
+    summary["frames_with_direction"] = len(bearing_stamps)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     text = summary_text(args.bag, summary)
     (args.out / "summary.txt").write_text(text)
     plot_cle(contents, summary, f"{args.bag.name}: center location error per frame", args.out / "cle.png")
+    if len(bearing_stamps):
+        plot_bearing(bearing_stamps, bearings, int(contents.stamps_ns[0]), f"{args.bag.name}: bearing of the target",
+                     args.out / "bearing.png")
     print(text, end="")
     return 0
 

@@ -38,7 +38,7 @@ from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
-from sensor_msgs.msg import CompressedImage, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_srvs.srv import Trigger
 
 from dptracker_core.assets import bundled_checkpoint
@@ -48,6 +48,7 @@ from dptracker_interfaces.msg import Track, TrackError
 from dptracker_interfaces.srv import InitTrack
 
 from . import core
+from .camera_outputs import CameraOutputs, camera_info_topic
 from .conversions import compressed_to_frame, frame_to_image, image_to_frame, stamp_to_ns
 from .errors import StartupError
 from .parameters import IMAGE_QOS, PARAMETERS
@@ -156,6 +157,8 @@ class TrackerNode(LifecycleNode):
         self.image_topic = self.resolve_topic_name(IMAGE_TOPIC)
         # As image_transport names it: relative to the (remapped) image topic.
         self.compressed_topic = self.image_topic.rstrip("/") + "/compressed"
+        self.camera_info_topic = camera_info_topic(self, self.image_topic)
+        self.camera: CameraOutputs | None = None
         self.tracking: core.TrackingCore | None = None
         self.recorder: BagRecorder | None = None
         self.recording_error: str | None = None
@@ -271,7 +274,9 @@ class TrackerNode(LifecycleNode):
         self.track_publisher = self.create_lifecycle_publisher(Track, "~/track", TRACK_QOS)
         self.error_publisher = self.create_lifecycle_publisher(TrackError, "~/error", TRACK_QOS)
         self.debug_image_publisher = self.create_lifecycle_publisher(Image, "~/debug_image", DEBUG_IMAGE_QOS)
-        self._publishers_live = [self.track_publisher, self.error_publisher, self.debug_image_publisher]
+        self.camera = CameraOutputs(self, self.camera_info_topic, self._record)
+        self._publishers_live = [self.track_publisher, self.error_publisher, self.debug_image_publisher,
+                                 *self.camera.publishers]
         self.recorder, self.recording_error = self._start_recorder()
         max_pixels = params["max_image_pixels"]
         self.tracking = core.TrackingCore(
@@ -287,6 +292,8 @@ class TrackerNode(LifecycleNode):
         if self._params["subscribe_compressed"]:
             self._subscriptions_live.append(
                 self.create_subscription(CompressedImage, self.compressed_topic, self._on_image, image_qos))
+        self._subscriptions_live.append(
+            self.create_subscription(CameraInfo, self.camera_info_topic, self._on_camera_info, image_qos))
         self._subscriptions_live.append(
             self.create_subscription(Track, "~/ground_truth", self._on_ground_truth, GROUND_TRUTH_QOS))
         self._active = True
@@ -331,6 +338,7 @@ class TrackerNode(LifecycleNode):
             if self.recorder.error:
                 self.get_logger().error(self.recorder.error)
             self.recorder = None
+        self.camera = None
         for publisher in self._publishers_live:
             self.destroy_lifecycle_publisher(publisher)
         self._publishers_live = []
@@ -339,9 +347,11 @@ class TrackerNode(LifecycleNode):
         if not self._params["bag_path"]:
             return None, None
         topics = {self.track_publisher.topic_name: "dptracker_interfaces/msg/Track",
-                  self.error_publisher.topic_name: "dptracker_interfaces/msg/TrackError"}
+                  self.error_publisher.topic_name: "dptracker_interfaces/msg/TrackError",
+                  **self.camera.recorded_topics()}
         if self._params["record_images"]:
             topics[self.image_topic] = "sensor_msgs/msg/Image"
+            topics[self.camera_info_topic] = "sensor_msgs/msg/CameraInfo"
             if self._params["subscribe_compressed"]:
                 topics[self.compressed_topic] = "sensor_msgs/msg/CompressedImage"
         try:
@@ -361,6 +371,11 @@ class TrackerNode(LifecycleNode):
         if self.recorder is not None and self._params["record_images"]:
             topic = self.image_topic if isinstance(msg, Image) else self.compressed_topic
             self.recorder.record(topic, msg, self.get_clock().now().nanoseconds)
+
+    def _on_camera_info(self, msg: CameraInfo) -> None:
+        self.camera.camera_info_received(msg)
+        if self._params["record_images"]:
+            self._record(self.camera_info_topic, msg)
 
     def _on_ground_truth(self, msg: Track) -> None:
         self.tracking.ground_truth_received(stamp_to_ns(msg.header.stamp), (msg.x, msg.y, msg.width, msg.height))
@@ -429,6 +444,10 @@ class TrackerNode(LifecycleNode):
         values = {"lifecycle_state": label, **values,
                   "recording": (str(self.recorder.path) if self.recorder and not recording_error
                                 else recording_error or "off")}
+        if self.camera is not None:
+            camera_level, values["camera_info"] = self.camera.status()
+            if camera_level > core.OK:
+                level, message = max(level, camera_level), f"{message}; {values['camera_info']}"
         if self.recorder is not None:
             values.update(bag_messages_written=self.recorder.messages_written,
                           bag_messages_dropped=self.recorder.messages_dropped)
@@ -468,6 +487,7 @@ class TrackerNode(LifecycleNode):
         self.track_publisher.publish(track)
         if self.recorder is not None:
             self.recorder.record(self.track_publisher.topic_name, track, self.now_ns())
+        self.camera.publish(track, image.shape[1], image.shape[0])
         if settings.publish_debug_image:
             self.debug_image_publisher.publish(
                 frame_to_image(draw_track(image, color, track), "bgr", frame.msg.header))
@@ -481,6 +501,10 @@ class TrackerNode(LifecycleNode):
 
     def now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
+
+    def _record(self, topic: str, msg) -> None:
+        if self.recorder is not None:
+            self.recorder.record(topic, msg, self.now_ns())
 
     def log(self, level: int, message: str) -> None:
         # One call site per severity: rclpy refuses a call site whose severity changes.

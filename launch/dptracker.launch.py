@@ -6,14 +6,15 @@
   ros2 launch dptracker_ros dptracker.launch.py console:=true      # + the web console, URL on the screen
 
 The compressed topic (subscribe_compressed) is <image>/compressed, as image_transport names it. The
-default image topic is the bare node's: ``image`` in the node's namespace.
+default image topic is the bare node's: ``image`` in the node's namespace. ``camera_info`` defaults to
+image_transport's sibling of the image topic (image:=/cam/image_raw: /cam/camera_info), as in the node.
 """
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch.actions import DeclareLaunchArgument
 from launch.conditions import IfCondition
-from launch.substitutions import LaunchConfiguration
+from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 
@@ -27,6 +28,11 @@ def generate_launch_description():
         DeclareLaunchArgument('namespace', default_value='', description='namespace of the node, e.g. uav1'),
         DeclareLaunchArgument('image', default_value=IMAGE_TOPIC,
                               description='camera image topic (relative: in the namespace, as the bare node)'),
+        DeclareLaunchArgument('camera_info',
+                              # '/cam/image_raw' -> '/cam/camera_info', 'image' -> 'camera_info' (relative)
+                              default_value=PythonExpression(["'/'.join('", LaunchConfiguration('image'),
+                                                              "'.split('/')[:-1] + ['camera_info'])"]),
+                              description='sensor_msgs/CameraInfo topic; default: beside the image topic'),
         DeclareLaunchArgument('params_file', default_value=default_params, description='node parameters'),
         DeclareLaunchArgument('checkpoint', default_value='', description='weights; empty: bundled model'),
         DeclareLaunchArgument('bag_path', default_value='', description='record to this bag; empty: off'),
@@ -48,7 +54,8 @@ def generate_launch_description():
                     'autostart': ParameterValue(LaunchConfiguration('autostart'), value_type=bool),
                 },
             ],
-            remappings=[('image', LaunchConfiguration('image'))],
+            remappings=[('image', LaunchConfiguration('image')),
+                        ('camera_info', LaunchConfiguration('camera_info'))],
         ),
         Node(
             package='dptracker_ros',

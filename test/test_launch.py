@@ -35,7 +35,7 @@ def test_launch_names_the_node_and_an_installed_executable(repo_root):
     scripts = re.findall(r"'([\w-]+) = ([\w.]+):main'", (repo_root / "setup.py").read_text())
     assert (ast.literal_eval(keywords["executable"]), "dptracker_ros.node") in scripts
     remapped = {ast.literal_eval(pair.elts[0]) for pair in keywords["remappings"].elts}
-    assert remapped == {"image"}   # image/compressed follows it inside the node
+    assert remapped == {"image", "camera_info"}   # image/compressed follows the image inside the node
 
 
 def test_launch_arguments_cover_namespace_and_autostart(repo_root):

@@ -13,7 +13,8 @@ ROSDEP_KEYS = {
     "numpy": "python3-numpy", "cv2": "python3-opencv", "PIL": "python3-pil", "torch": "python3-torch",
     "yaml": "python3-yaml", "matplotlib": "python3-matplotlib", "tqdm": "python3-tqdm",
     "rosbags": "python3-rosbags-pip", "onnxruntime": "python3-onnxruntime-pip", "aiohttp": "python3-aiohttp",
-    "builtin_interfaces": "builtin_interfaces",
+    "builtin_interfaces": "builtin_interfaces", "geometry_msgs": "geometry_msgs",
+    "visualization_msgs": "visualization_msgs",
 }
 # Optional inference backends: imported only inside the functions that use them.
 OPTIONAL = {"onnxruntime", "openvino", "nncf"}

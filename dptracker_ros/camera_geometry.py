@@ -1,0 +1,157 @@
+"""Where the tracked box is as seen from the camera: the ray towards it and its offset from the principal point.
+
+No ROS here: a CameraInfo is read through its fields (``k``, ``d``, ``distortion_model``, ``width``,
+``height``, ``binning_x``, ``binning_y``, ``roi``), so rclpy's and rosbags' messages both work.
+Undistortion is OpenCV's: ``cv2.undistortPoints`` for plumb_bob and rational_polynomial,
+``cv2.fisheye.undistortPoints`` for equidistant. The ray uses K and D only: it is wanted in the
+camera's optical frame (REP 103: x right, y down, z forward), and R and P would carry it into the
+rectified frame of a stereo pair.
+
+Pixel conventions: a Track's box is in continuous image coordinates, pixel (row i, column j) covering
+[j, j+1) x [i, i+1); K (an OpenCV calibration) puts the centre of pixel (0, 0) at (0, 0). The centre of
+box (x, y, w, h) is therefore the point (x + w/2 - 0.5, y + h/2 - 0.5) for K; ``box_centre`` converts.
+"""
+from __future__ import annotations
+
+import collections
+import math
+import threading
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+# The distortion models of sensor_msgs/distortion_models.hpp that OpenCV undistorts, and their D lengths.
+D_LENGTHS = {"plumb_bob": 5, "rational_polynomial": 8, "equidistant": 4}
+# Iterate to convergence: OpenCV's default is 5 iterations, visibly short towards the corners of a
+# strongly distorted lens (for the fisheye model the epsilon is an angle, radians).
+UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+
+
+class CalibrationError(ValueError):
+    """A CameraInfo that cannot be used, with the reason."""
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """A usable CameraInfo: K, D and how the published image sits on the calibrated sensor (REP 104)."""
+
+    model: str
+    k: np.ndarray                   # 3x3, full-resolution sensor pixels
+    d: np.ndarray                   # empty: no distortion
+    sensor_size: tuple[int, int]    # (width, height) calibrated; (0, 0): not given
+    binning: tuple[int, int]
+    roi_offset: tuple[int, int]
+    roi_size: tuple[int, int]       # (0, 0): the whole sensor
+
+    def image_size(self) -> tuple[int, int] | None:
+        """(width, height) of the images this calibration describes, None when the CameraInfo does not say."""
+        width, height = self.roi_size if all(self.roi_size) else self.sensor_size
+        if not (width and height):
+            return None
+        return width // self.binning[0], height // self.binning[1]
+
+    def to_sensor(self, u: float, v: float) -> tuple[float, float]:
+        """An image point in full-resolution sensor pixels (binning and ROI undone; pixel centres at integers)."""
+        (bx, by), (ox, oy) = self.binning, self.roi_offset
+        return ox + (u + 0.5) * bx - 0.5, oy + (v + 0.5) * by - 0.5
+
+    def principal_point(self) -> tuple[float, float]:
+        """(cx, cy) in image pixels (the inverse of ``to_sensor``)."""
+        (bx, by), (ox, oy) = self.binning, self.roi_offset
+        return (self.k[0, 2] - ox + 0.5) / bx - 0.5, (self.k[1, 2] - oy + 0.5) / by - 0.5
+
+    def describe(self) -> str:
+        size = self.image_size()
+        return f"{self.model}, {f'{size[0]}x{size[1]}' if size else 'image size not given'}"
+
+
+def calibration_from_camera_info(msg) -> Calibration:
+    """The Calibration of a sensor_msgs/CameraInfo; raises CalibrationError with the reason it is unusable."""
+    model = msg.distortion_model
+    if model not in D_LENGTHS:
+        raise CalibrationError(f"unknown distortion model '{model}' (known: {', '.join(D_LENGTHS)})")
+    k = np.asarray(msg.k, np.float64).reshape(3, 3)
+    d = np.asarray(msg.d, np.float64)
+    if not np.isfinite(k).all() or not np.isfinite(d).all():
+        raise CalibrationError("K or D holds a NaN or an infinity")
+    if not k.any():
+        raise CalibrationError("K is all zeros (the camera is not calibrated)")
+    if k[0, 0] <= 0 or k[1, 1] <= 0 or k[2].tolist() != [0.0, 0.0, 1.0]:
+        raise CalibrationError(f"K {k.ravel().tolist()} is not a camera matrix (fx, fy > 0, last row 0 0 1)")
+    if len(d) not in (0, D_LENGTHS[model]):
+        raise CalibrationError(f"{model} takes {D_LENGTHS[model]} distortion coefficients, D has {len(d)}")
+    binning = (max(int(msg.binning_x), 1), max(int(msg.binning_y), 1))   # 0 means no binning
+    roi = msg.roi
+    return Calibration(model, k, d, (int(msg.width), int(msg.height)), binning,
+                       (int(roi.x_offset), int(roi.y_offset)), (int(roi.width), int(roi.height)))
+
+
+def check_image_size(calibration: Calibration, width: int, height: int) -> None:
+    """Raises CalibrationError when ``calibration`` is for images of another size."""
+    expected = calibration.image_size()
+    if expected is not None and expected != (width, height):
+        raise CalibrationError(f"CameraInfo is for {expected[0]}x{expected[1]} images, the image is "
+                               f"{width}x{height}")
+
+
+def box_centre(box) -> tuple[float, float]:
+    """The centre of box (x, y, w, h) in K's pixel coordinates (pixel centres at integers)."""
+    x, y, w, h = box
+    return x + w / 2 - 0.5, y + h / 2 - 0.5
+
+
+def direction(calibration: Calibration, u: float, v: float) -> np.ndarray:
+    """Unit vector from the camera through image point (u, v), in the optical frame (x right, y down, z forward)."""
+    point = np.array([[calibration.to_sensor(u, v)]], np.float64)
+    if calibration.model == "equidistant":
+        d = calibration.d if len(calibration.d) else np.zeros(4)
+        x, y = cv2.fisheye.undistortPoints(point, calibration.k, d, criteria=UNDISTORT_CRITERIA)[0, 0]
+    else:
+        d = calibration.d if len(calibration.d) else None
+        x, y = cv2.undistortPoints(point, calibration.k, d, criteria=UNDISTORT_CRITERIA)[0, 0]
+    ray = np.array([x, y, 1.0])
+    return ray / np.linalg.norm(ray)
+
+
+def image_centre(width: int, height: int) -> tuple[float, float]:
+    """The principal point assumed without a calibration, in K's pixel coordinates."""
+    return (width - 1) / 2, (height - 1) / 2
+
+
+def offset(u: float, v: float, width: int, height: int, principal_point: tuple[float, float]) -> tuple[float, float]:
+    """(u, v) from the principal point in half image sizes: x = (u - cx) / (width / 2), y = (v - cy) / (height / 2)."""
+    cx, cy = principal_point
+    return (u - cx) / (width / 2), (v - cy) / (height / 2)
+
+
+def bearing(x: float, y: float, z: float) -> tuple[float, float]:
+    """Azimuth (positive right) and elevation (positive up), radians, of an optical-frame direction."""
+    return math.atan2(x, z), math.atan2(-y, math.hypot(x, z))
+
+
+class CameraInfoRing:
+    """The latest CameraInfos by stamp: the executor adds, the worker looks up (hence the lock).
+
+    An entry is a Calibration, or the CalibrationError that says why that CameraInfo is unusable.
+    """
+
+    def __init__(self, size: int = 10):
+        self._lock = threading.Lock()
+        self._entries: collections.deque[tuple[int, Calibration | CalibrationError]] = collections.deque(maxlen=size)
+
+    def add(self, stamp_ns: int, entry: Calibration | CalibrationError) -> None:
+        with self._lock:
+            self._entries.append((stamp_ns, entry))
+
+    def lookup(self, stamp_ns: int) -> Calibration | CalibrationError | None:
+        """The entry with the frame's stamp; else the latest (a static calibration); None before any."""
+        with self._lock:
+            for stamp, entry in reversed(self._entries):
+                if stamp == stamp_ns:
+                    return entry
+            return self._entries[-1][1] if self._entries else None
+
+    def latest(self) -> Calibration | CalibrationError | None:
+        with self._lock:
+            return self._entries[-1][1] if self._entries else None
