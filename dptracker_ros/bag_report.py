@@ -167,6 +167,10 @@ def plot_bearing(stamps_ns: np.ndarray, bearings_deg: np.ndarray, start_ns: int,
     import matplotlib.pyplot as plt
 
     seconds = (stamps_ns - start_ns) * 1e-9
+    if len(seconds) > 2:   # no line across the frames without a direction (LOST, IDLE, dropped)
+        gaps = np.flatnonzero(np.diff(seconds) > 3 * np.median(np.diff(seconds))) + 1
+        seconds = np.insert(seconds, gaps, np.nan)
+        bearings_deg = np.insert(bearings_deg, gaps, np.nan, axis=0)
     figure, axis = plt.subplots(figsize=(10, 4), dpi=120)
     axis.plot(seconds, bearings_deg[:, 0], ".-", color="tab:blue", markersize=3, linewidth=1, label="azimuth (right +)")
     axis.plot(seconds, bearings_deg[:, 1], ".-", color="tab:purple", markersize=3, linewidth=1,

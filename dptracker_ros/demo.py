@@ -8,6 +8,9 @@ seed, with ground truth; or ``--video`` with ``--box``), lets the player call
 would, follows the tracks while they come, and at the end runs the bag report and
 prints a summary: frames, processed FPS, latency, CLE, success rate, precision and
 success AUC, and where the bag, the CLE plot and the contact sheet are.
+
+With ``--follow`` the flight is filmed from a pan/tilt head that ``examples/follow_target.py``
+turns towards the track, against the same flight with the head still (``dptracker_ros.follow``).
 """
 from __future__ import annotations
 
@@ -291,12 +294,20 @@ def main(argv: list[str] | None = None) -> int:
                         help="its port on 127.0.0.1 of the demo's own network namespace (without --console-fd)")
     parser.add_argument("--console-fd", type=int, help="serve the console on this inherited listening socket "
                         "(make demo CONSOLE=1: one bound outside the private network namespace, for your browser)")
+    parser.add_argument("--follow", action="store_true", help="closed loop: a controller turns the synthetic "
+                        "camera towards the track (examples/follow_target.py), compared with the camera still")
+    parser.add_argument("--gain", type=float, default=1.5, help="with --follow: the controller's gain, 1/s")
     args = parser.parse_args(argv)
     if bool(args.video) != bool(args.box):
         parser.error("--video and --box go together")
+    if args.follow and (args.video or args.console):
+        parser.error("--follow renders its own flight and runs without the console: no --video, --console")
     if os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") != "LOCALHOST":
         print("demo: error: run me through make demo (a private network namespace)", file=sys.stderr)
         return 2
+    if args.follow:
+        from . import follow  # builds on this module, so imported here
+        return follow.main(args)
     started = time.monotonic()
     try:
         check_model(args.checkpoint)

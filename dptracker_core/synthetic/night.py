@@ -36,6 +36,7 @@ LIGHT_STRIDE = 8       # world units per texel of the light maps
 GRID_STRIDE = 8        # image pixels per sample of the per-frame illumination grid
 NOISE_PAD = 64         # the sensor-noise bank is cropped at random offsets up to this
 SPRITE_LENGTH = 64     # car sprite resolution along its length
+FOCAL_WIDTHS = 0.9     # the camera's focal length, in image widths
 
 PAINTS = np.array([[225, 225, 220], [175, 178, 182], [200, 40, 35], [35, 70, 170],
                    [230, 190, 40], [40, 120, 70], [120, 120, 125], [150, 30, 110]], np.float32)
@@ -480,7 +481,7 @@ class NightSequence:
         """World -> image homographies (N, 3, 3) of a camera that keeps the target in view."""
         cfg = self.config
         w, h = cfg.width, cfg.height
-        focal = 0.9 * w
+        focal = FOCAL_WIDTHS * w
         lo, hi = cfg.target_size
         # The box of a rotated, tilted car can exceed its projected length by about 12%.
         size = lo + (hi / 1.12 - lo) * (0.5 + 0.5 * _smooth_signal(rng, n, (80, 400), 2))
@@ -579,32 +580,64 @@ class NightSequence:
         """All frames (rendered once and kept; iterate instead to stream them)."""
         return list(self)
 
-    def _world_to_index(self, i: int) -> np.ndarray:
+    @property
+    def intrinsic(self) -> np.ndarray:
+        """The camera matrix without the flight's pointing offsets: focal FOCAL_WIDTHS x width, principal
+        point at the image centre, in the box convention (a pixel's centre at +0.5)."""
+        w, h = self.config.width, self.config.height
+        focal = FOCAL_WIDTHS * w
+        return np.array([[focal, 0.0, w / 2], [0.0, focal, h / 2], [0.0, 0.0, 1.0]])
+
+    def gimbal_view(self, pan: float, tilt: float) -> np.ndarray:
+        """The image homography of turning the camera on a pan-tilt head (radians): pan about its up axis,
+        positive left, then tilt about its right axis, positive down; for ``frame(i, view)``."""
+        cp, sp, ct, st = np.cos(pan), np.sin(pan), np.cos(tilt), np.sin(tilt)
+        # Columns: the turned camera's axes (x right, y down, z forward) in the untilted camera's frame.
+        turn = np.array([[cp, 0.0, -sp], [0.0, 1.0, 0.0], [sp, 0.0, cp]]) @ \
+            np.array([[1.0, 0.0, 0.0], [0.0, ct, st], [0.0, -st, ct]])
+        return self.intrinsic @ turn.T @ np.linalg.inv(self.intrinsic)
+
+    def _camera(self, i: int, view: np.ndarray | None) -> np.ndarray:
+        """World -> image homography of frame i, seen through the extra image homography ``view``."""
+        return self._homographies[i] if view is None else view @ self._homographies[i]
+
+    def box(self, i: int, view: np.ndarray | None = None) -> np.ndarray:
+        """The target's box (x, y, w, h) in ``frame(i, view)``; without a view, ``boxes[i]``."""
+        if view is None:
+            return self.boxes[i]
+        sprite = self._target.sprite
+        outline = apply_homography(self._camera(i, view) @ _sprite_to_world(sprite, self._target.poses[i:i + 1])[0],
+                                   sprite.outline)
+        lo, hi = outline.min(0), outline.max(0)
+        return np.concatenate([lo, hi - lo])
+
+    def _world_to_index(self, i: int, camera: np.ndarray) -> np.ndarray:
         """World texel index -> image pixel index, for the periodic copy of the world nearest the target."""
         shift = np.floor(self._target.poses[i, :2] / WORLD) * WORLD
-        return translation(-0.5, -0.5) @ self._homographies[i] @ translation(shift[0] + 0.5, shift[1] + 0.5)
+        return translation(-0.5, -0.5) @ camera @ translation(shift[0] + 0.5, shift[1] + 0.5)
 
-    def _sprite_to_index(self, car: _Thing, i: int) -> np.ndarray:
+    def _sprite_to_index(self, car: _Thing, i: int, camera: np.ndarray) -> np.ndarray:
         to_world = _sprite_to_world(car.sprite, car.poses[i:i + 1])[0]
-        return translation(-0.5, -0.5) @ self._homographies[i] @ to_world @ translation(0.5, 0.5)
+        return translation(-0.5, -0.5) @ camera @ to_world @ translation(0.5, 0.5)
 
     def target_mask(self, i: int) -> np.ndarray:
         """Where the target is drawn in frame i (ignoring occlusion), bool (H, W)."""
         mask = np.zeros((self.config.height, self.config.width), np.uint8)
         sprite = self._target.sprite
-        roi = _projected_roi(self._sprite_to_index(self._target, i), sprite.rgba.shape, mask.shape)
+        to_index = self._sprite_to_index(self._target, i, self._homographies[i])
+        roi = _projected_roi(to_index, sprite.rgba.shape, mask.shape)
         if roi is not None:
             x0, y0, x1, y1 = roi
-            mask[y0:y1, x0:x1] = _warp_patch(sprite.rgba[..., 3], self._sprite_to_index(self._target, i), roi)
+            mask[y0:y1, x0:x1] = _warp_patch(sprite.rgba[..., 3], to_index, roi)
         return mask > 127
 
-    def _illumination(self, i: int, cars: list[_Thing]) -> np.ndarray:
+    def _illumination(self, i: int, cars: list[_Thing], camera: np.ndarray) -> np.ndarray:
         """Light reaching the ground, sampled on a coarse image grid, (gh, gw, 3) float32."""
         cfg = self.config
         gw, gh = cfg.width // GRID_STRIDE, cfg.height // GRID_STRIDE
         gx, gy = np.meshgrid((np.arange(gw) + 0.5) * GRID_STRIDE, (np.arange(gh) + 0.5) * GRID_STRIDE)
         grid = np.stack([gx, gy], -1).reshape(1, -1, 2)
-        world = apply_homography(np.linalg.inv(self._homographies[i]), grid)[0].reshape(gh, gw, 2)
+        world = apply_homography(np.linalg.inv(camera), grid)[0].reshape(gh, gw, 2)
         maps = (np.mod(world, WORLD) / LIGHT_STRIDE - 0.5).astype(np.float32)
 
         def sample(image: np.ndarray) -> np.ndarray:
@@ -625,26 +658,28 @@ class NightSequence:
         predicted = (sample(self._world.albedo_low) * light).mean()
         return light * np.float32(self._brightness * self._global_light[i] / max(predicted, 1e-3))
 
-    def frame(self, i: int) -> np.ndarray:
-        """Frame i, (H, W, 3) uint8 RGB."""
+    def frame(self, i: int, view: np.ndarray | None = None) -> np.ndarray:
+        """Frame i, (H, W, 3) uint8 RGB; ``view`` (3x3, e.g. ``gimbal_view``) moves the image after the
+        flight's camera, as a camera turned on its head would see it (motion blur stays the flight's)."""
         if not 0 <= i < len(self):
             raise IndexError(f"frame {i} outside 0..{len(self) - 1}")
         cfg = self.config
         size = (cfg.width, cfg.height)
-        world_to_index = self._world_to_index(i)
+        camera = self._camera(i, view)
+        world_to_index = self._world_to_index(i, camera)
         image = cv2.warpPerspective(self._world.albedo, world_to_index, size,
                                     flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
         cars = [*self._distractors, self._target]
         drawn = [(car, m, roi) for car in cars
-                 if (roi := _composite(image, car.sprite.rgba, m := self._sprite_to_index(car, i))) is not None]
-        illumination = cv2.resize(self._illumination(i, cars), size, interpolation=cv2.INTER_LINEAR)
+                 if (roi := _composite(image, car.sprite.rgba, m := self._sprite_to_index(car, i, camera))) is not None]
+        illumination = cv2.resize(self._illumination(i, cars, camera), size, interpolation=cv2.INTER_LINEAR)
         signal = cv2.multiply(image, illumination, dtype=cv2.CV_32F)
         for car, m, (x0, y0, x1, y1) in drawn:
             signal[y0:y1, x0:x1] += _warp_patch(car.sprite.emissive, m, (x0, y0, x1, y1))
         # Tree crowns are above the cars and their lights: the city's over each car, then the occluders.
         overhead = [(self._world.canopy, world_to_index, roi, cv2.BORDER_WRAP) for _, _, roi in drawn]
         for tree in self._occluders:
-            m = self._sprite_to_index(tree, i)
+            m = self._sprite_to_index(tree, i, camera)
             roi = _projected_roi(m, tree.sprite.rgba.shape, signal.shape)
             if roi is not None:
                 overhead.append((tree.sprite.rgba, m, roi, cv2.BORDER_CONSTANT))
