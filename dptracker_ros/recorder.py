@@ -11,9 +11,11 @@ rewritten atomically after every split, listing the closed files only. A crash
 ``<bag>/<bag>_<n>/`` by a rosbags Writer and moved beside the others when
 closed; a crash leaves that folder behind, which readers ignore.
 
-Messages are serialised with ``rclpy.serialization.serialize_message``, the
-bytes rclpy puts on the wire; serialisation and file I/O run on the recorder's
-own thread.
+Messages are serialised with ``rclpy.serialization.serialize_message`` and
+passed once through rosbags' CDR codec: the same fields, with the alignment
+padding zeroed, where rclpy leaves whatever its buffer held before (so the same
+messages always give the same bag). Serialisation and file I/O run on the
+recorder's own thread.
 """
 from __future__ import annotations
 
@@ -200,7 +202,9 @@ class BagRecorder:
 
     def _write(self, topic: str, msg, timestamp_ns: int) -> None:
         segment = self._segment
-        segment.writer.write(segment.connections[topic], timestamp_ns, serialize_message(msg))
+        msgtype = self.topics[topic]
+        raw = self._typestore.serialize_cdr(self._typestore.deserialize_cdr(serialize_message(msg), msgtype), msgtype)
+        segment.writer.write(segment.connections[topic], timestamp_ns, raw)
         if segment.first_message_at is None:
             segment.first_message_at = time.monotonic()
         segment.message_count += 1

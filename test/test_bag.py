@@ -31,6 +31,8 @@ def stamp_ns(msg):
 def test_every_published_track_is_in_the_bag_after(sig, tiny_checkpoint, tmp_path):
     from rclpy.serialization import serialize_message
 
+    from dptracker_ros.recorder import dptracker_typestore
+
     bag = tmp_path / "tracks_bag"
     with NodeProcess(tmp_path / "node.log", checkpoint=tiny_checkpoint, bag_path=bag, **RELIABLE_IMAGES) as node:
         peer = RosPeer()
@@ -46,8 +48,12 @@ def test_every_published_track_is_in_the_bag_after(sig, tiny_checkpoint, tmp_pat
         assert node.stop(sig) == 0, node.output()
     raws, stamps = read_tracks(bag)
     assert stamps == [stamp_ns(t) for t in peer.tracks]
-    # The bag holds the bytes that went over the wire.
-    assert sorted(raws) == sorted(bytes(serialize_message(t)) for t in peer.tracks)
+    # The bag holds the messages that went over the wire, as CDR with the alignment padding zeroed (rclpy's
+    # serialisation leaves there whatever its buffer held: canonical on both sides).
+    typestore, track_type = dptracker_typestore(), "dptracker_interfaces/msg/Track"
+    assert sorted(raws) == sorted(
+        bytes(typestore.serialize_cdr(typestore.deserialize_cdr(serialize_message(t), track_type), track_type))
+        for t in peer.tracks)
     assert not [p for p in bag.iterdir() if p.is_dir()], "an open storage file was left behind"
 
 

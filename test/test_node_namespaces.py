@@ -47,6 +47,7 @@ def test_two_namespaced_nodes_track_their_own_camera_into_their_own_bag(tiny_che
 
     for ns, bag in bags.items():
         with Reader(bag) as reader:
-            assert {c.topic for c in reader.connections} == {f"/{ns}/dptracker/track", f"/{ns}/dptracker/error"}
+            assert {c.topic for c in reader.connections} == {
+                f"/{ns}/dptracker/{name}" for name in ("track", "error", "target_direction", "target_offset", "markers")}
         assert len(read_bag(bag, track_topic=f"/{ns}/dptracker/track", error_topic=f"/{ns}/dptracker/error")
                    .stamps_ns) >= 1
