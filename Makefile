@@ -3,16 +3,20 @@
 #   make test    setup with the development tools (requirements-dev.txt), ruff (config in ruff.toml), then
 #                pytest inside a private network namespace
 #   make demo    setup, then the night-flight demo through ROS 2 (VIDEO=clip BOX=x,y,w,h for your own)
-#                CONSOLE=1 also starts the web console on 127.0.0.1:$(CONSOLE_PORT) and prints its URL
-# PYTEST_ARGS is passed to pytest, e.g.  make test PYTEST_ARGS="-k dds -x"
+#                CONSOLE=1 also starts the web console on 127.0.0.1:$(CONSOLE_PORT) and prints its URL;
+#                FOLLOW=1 flies the closed-loop demo: a camera that turns as examples/follow_target.py commands
+# PYTEST_ARGS is passed to pytest, e.g.  make test PYTEST_ARGS="-k dds -x"; TEST_WORKERS=N parallel
+# pytest-xdist workers (default 2; a file's tests stay on one worker, each worker on its own DDS domain)
 
 PYTHON ?= python3.11
 VENV   ?= .venv
 PYTEST_ARGS ?=
+TEST_WORKERS ?= 2
 
 VIDEO ?=
 BOX ?=
 CONSOLE ?=
+FOLLOW ?=
 CONSOLE_PORT ?= 8642
 
 .PHONY: setup setup-dev test demo check-prereqs clean
@@ -28,11 +32,11 @@ setup-dev:
 
 test: setup-dev
 	$(VENV)/bin/ruff check .
-	tools/netns_run.sh $(VENV)/bin/python -m pytest test -q $(PYTEST_ARGS)
+	tools/netns_run.sh $(VENV)/bin/python -m pytest test -q -n $(TEST_WORKERS) --dist loadfile $(PYTEST_ARGS)
 
 demo: setup
 	$(if $(CONSOLE),$(PYTHON) tools/hold_port.py 127.0.0.1:$(CONSOLE_PORT) 3 --) tools/netns_run.sh \
-	    $(VENV)/bin/dptracker-demo $(if $(VIDEO),--video "$(VIDEO)" --box "$(BOX)") $(if $(CONSOLE),--console --console-fd 3)
+	    $(VENV)/bin/dptracker-demo $(if $(VIDEO),--video "$(VIDEO)" --box "$(BOX)") $(if $(FOLLOW),--follow) $(if $(CONSOLE),--console --console-fd 3)
 
 clean:
 	rm -rf build install log

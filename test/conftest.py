@@ -17,6 +17,23 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 # loaded a tracker. The library itself leaves the thread count alone (see set_torch_threads).
 os.environ.setdefault('OMP_NUM_THREADS', '1')
 
+# Parallel workers (pytest-xdist, `make test`) talk over DDS domains of their own: the nodes, consoles
+# and peers of one worker never meet another's.
+_WORKER = os.environ.get('PYTEST_XDIST_WORKER', '')
+if _WORKER.startswith('gw'):
+    os.environ['ROS_DOMAIN_ID'] = str(40 + int(_WORKER[2:]))
+
+
+@pytest.fixture(scope='session', autouse=True)
+def _one_export_cache(tmp_path_factory):
+    """One export cache for the run, shared by every worker and the nodes they start (exports are
+    renamed into place, so concurrent ones are safe): a weights' graphs are exported once, and the
+    user's own cache is left alone."""
+    base = tmp_path_factory.getbasetemp()
+    cache = (base.parent if _WORKER else base) / 'export-cache'
+    os.environ['DPTRACKER_CACHE'] = str(cache)
+    yield cache
+
 
 @pytest.fixture(autouse=True)
 def _ros_tests_need_make_test(request):

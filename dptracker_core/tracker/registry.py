@@ -1,12 +1,18 @@
 """Backends by name, with exported graphs cached per weights."""
 from __future__ import annotations
 
+import atexit
+import contextlib
 import hashlib
+import io
 import multiprocessing
+import multiprocessing.util  # registers its exit handler now, so that ours below runs before it
 import os
 import pathlib
 import shutil
 import tempfile
+import threading
+import time
 
 from ..environment import cache_root, restore_default_signals
 from ..model import DPTracker
@@ -52,6 +58,29 @@ def _export_in_child(function, source, directory, extra) -> None:
     function(source, directory, *extra)
 
 
+# A process that exits ends its daemon children, but would wait for one started after it began to:
+# once exiting, no export child starts (this handler runs before multiprocessing's own).
+_starting_children = threading.Lock()
+_exiting = False
+
+
+@atexit.register
+def _no_exports_once_exiting() -> None:
+    global _exiting
+    with _starting_children:
+        _exiting = True
+
+
+STALE_PARTIAL_S = 3600   # a partial export this old was left by a process that ended mid-export
+
+
+def _remove_stale_partials(directory: pathlib.Path) -> None:
+    for partial in directory.parent.glob(f".{directory.name}-*"):
+        with contextlib.suppress(OSError):
+            if time.time() - partial.stat().st_mtime > STALE_PARTIAL_S:
+                shutil.rmtree(partial, ignore_errors=True)
+
+
 def _export_once(directory: pathlib.Path, kind, function, source, *extra):
     """The export in ``directory``, made first by ``function(source, tmp_dir, *extra)`` if missing.
 
@@ -67,11 +96,15 @@ def _export_once(directory: pathlib.Path, kind, function, source, *extra):
     except FileNotFoundError:
         pass
     directory.parent.mkdir(parents=True, exist_ok=True)
+    _remove_stale_partials(directory)
     partial = pathlib.Path(tempfile.mkdtemp(prefix=f".{directory.name}-", dir=directory.parent))
     try:
         child = multiprocessing.get_context("spawn").Process(target=_export_in_child, daemon=True,
                                                              args=(function, source, partial, extra))
-        child.start()
+        with _starting_children:
+            if _exiting:
+                raise RuntimeError(f"not exporting {directory.name}: the process is exiting")
+            child.start()
         child.join()
         if child.exitcode != 0:
             raise RuntimeError(f"exporting {directory.name} failed (exit code {child.exitcode}; its error is above)")
@@ -88,7 +121,10 @@ def _export_int8(segments, directory) -> None:
     from ..export.calibration import calibration_pairs
     from ..export.segments import export_segments_openvino
 
-    export_segments_openvino(segments, directory, calibration_pairs())
+    # NNCF draws a progress bar on standard output for every calibration step (40 of them); the
+    # tracker's output is no place for them. Its warnings still go to the log.
+    with contextlib.redirect_stdout(io.StringIO()):
+        export_segments_openvino(segments, directory, calibration_pairs())
 
 
 def graph_kind(backend: str, precision: str) -> str | None:
