@@ -32,7 +32,7 @@ import cv2
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
 
@@ -339,6 +339,9 @@ def main(argv: list[str] | None = None) -> int:
     except DemoError as error:
         print(f"demo: error: {error}", file=sys.stderr)
         return 1
+    except (KeyboardInterrupt, ExternalShutdownException):   # Ctrl-C, or SIGTERM through rclpy's handler
+        print("demo: stopped before the end of the flight", file=sys.stderr)
+        return 130
     summary["wall_time_s"] = time.monotonic() - started
     summary["image_stamps_ns"] = monitor.image_stamps   # frame order, to match the bag's stamps
     (args.out / "summary.json").write_text(json.dumps(summary, indent=1))

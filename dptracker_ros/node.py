@@ -64,7 +64,8 @@ DEBUG_IMAGE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, hi
 RELIABLE_IMAGE_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 # Requests beyond the depth would be dropped unanswered; a ground station may send bursts.
 SERVICE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-NO_FRAME_WARN_S = 3.0   # active without a frame this long: /diagnostics names the topic and the ones that exist
+NO_FRAME_WARN_S = 3.0   # active without a frame this long while images go elsewhere: /diagnostics says so
+QUIET_CAMERA_WARN_S = 10.0   # ... and this long when no image topic is published at all
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 
 
@@ -461,7 +462,10 @@ class TrackerNode(LifecycleNode):
         self.diagnostics_publisher.publish(array)
 
     def _silence(self) -> str | None:
-        """While active: why no frame came for NO_FRAME_WARN_S, naming the topic and the image topics there are."""
+        """While active: why no frame came, naming the topic and the image topics that are published.
+
+        After NO_FRAME_WARN_S when images go to other topics (a wrong remap), after QUIET_CAMERA_WARN_S
+        when none does (a camera or player that has not started yet is no misconfiguration at first)."""
         silent_s = time.monotonic() - self._last_frame_at
         if not self._active or silent_s < NO_FRAME_WARN_S:
             self._silence_logged = False
@@ -469,7 +473,10 @@ class TrackerNode(LifecycleNode):
         listening = [self.image_topic] + ([self.compressed_topic] if self._params["subscribe_compressed"] else [])
         own = f"{self.get_fully_qualified_name()}/"
         existing = sorted(name for name, types in self.get_topic_names_and_types()
-                          if set(types) & set(IMAGE_TYPES) and name not in listening and not name.startswith(own))
+                          if set(types) & set(IMAGE_TYPES) and name not in listening and not name.startswith(own)
+                          and self.count_publishers(name) > 0)
+        if not existing and silent_s < QUIET_CAMERA_WARN_S:
+            return None
         reason = (f"no image on {' or '.join(listening)} for {silent_s:.0f} s; image topics in the graph: "
                   + (", ".join(existing) + " (remap with -r image:=TOPIC)" if existing else "none"))
         if not self._silence_logged:

@@ -23,6 +23,9 @@
     success_rate: "success rate", recording: "recording (bag)", last_input_error: "last input error",
   };
 
+  // A key without a label of its own, readable: decode_median_ms -> "decode median (ms)".
+  const readable = (key) => key.replace(/_(ms|px)$/, " ($1)").replaceAll("_", " ");
+
   const $ = (id) => document.getElementById(id);
   const frameCanvas = $("frame"), overlay = $("overlay"), plot = $("plot");
   const frameContext = frameCanvas.getContext("2d"), overlayContext = overlay.getContext("2d");
@@ -241,7 +244,7 @@
     table.replaceChildren();
     for (const [key, value] of Object.entries(event.values)) {
       const row = table.insertRow();
-      row.insertCell().textContent = LABELS[key] || key;
+      row.insertCell().textContent = LABELS[key] || readable(key);
       row.insertCell().textContent = value;
     }
     const recording = event.values.recording;
