@@ -56,7 +56,6 @@ GROUND_TRUTH_FILE = "groundtruth.txt"
 
 # How long the node may take to come up (load the model, subscribe) on a busy machine.
 NODE_START_WAIT_S = 600
-EXPORT_WAIT_S = 900     # a first start of a model exports the default path's graphs (once per model and version)
 
 
 class DemoError(RuntimeError):
@@ -71,6 +70,21 @@ def check_model(checkpoint: Path) -> None:
         load_checkpoint(build_model("t", mine=False), checkpoint)
     except CheckpointError as error:
         raise DemoError(f"the default model does not load: {error}") from None
+
+
+def export_default_path(checkpoint: Path, backend: str) -> None:
+    """Export the graphs of the node's path for ``checkpoint`` now if the cache lacks them. A first
+    start of the node would track on torch meanwhile, and the flight's figures would be torch's."""
+    from dptracker_core.tracker.paths import choose_path
+    from dptracker_core.tracker.registry import exported_graphs, graph_kind, graphs_cached
+
+    chosen = choose_path(checkpoint, backend)
+    kind = graph_kind(chosen.backend, chosen.precision)
+    model = build_model("t", mine=False)
+    load_checkpoint(model, checkpoint)
+    if kind is not None and not graphs_cached(model, kind):
+        print(f"demo: exporting this model's {chosen} graphs for the node (once per model and version)", flush=True)
+        exported_graphs(model, kind)
 
 
 def write_synthetic_clip(directory: Path, frames: int, seed: int) -> Path:
@@ -134,22 +148,6 @@ class Monitor:
                 raise DemoError(f"dptracker-node published no tracks within {timeout_s:.0f} s")
             self.spin(0.1)
 
-    def wait_for_final_inference_path(self, node: subprocess.Popen, timeout_s: float) -> None:
-        """Spin until the node runs its final inference path. A first start of a model tracks on torch at
-        once while it exports the default path's graphs; the demo's figures are the default path's."""
-        deadline, announced = time.monotonic() + timeout_s, False
-        while self.diagnostics.get("inference_path_next", "unknown") != "none":
-            if node.poll() is not None:
-                raise DemoError(f"dptracker-node exited with code {node.returncode}")
-            if time.monotonic() > deadline:
-                raise DemoError(f"dptracker-node did not finish exporting its graphs within {timeout_s:.0f} s")
-            upcoming = self.diagnostics.get("inference_path_next")
-            if upcoming not in (None, "none") and not announced:
-                announced = True
-                print(f"demo: first start of this model: the node tracks on torch and exports its {upcoming} "
-                      "graphs meanwhile (once per model); the flight starts when it has switched", flush=True)
-            self.spin(0.2)
-
     def spin(self, seconds: float) -> None:
         deadline = time.monotonic() + seconds
         while time.monotonic() < deadline:
@@ -191,7 +189,6 @@ def run_mission(source: Path, ground_truth: Path | None, box: str | None, checkp
         play_command += ["--ground-truth", str(ground_truth), "--init"] if ground_truth else ["--init-box", box]
         print(f"demo: node starting, then playing {source} at {rate:g} Hz", flush=True)
         monitor.wait_for_track_publisher(node, NODE_START_WAIT_S)
-        monitor.wait_for_final_inference_path(node, EXPORT_WAIT_S)
         player = subprocess.Popen(play_command)
         last_report = time.monotonic()
         while player.poll() is None:
@@ -311,6 +308,7 @@ def main(argv: list[str] | None = None) -> int:
     started = time.monotonic()
     try:
         check_model(args.checkpoint)
+        export_default_path(args.checkpoint, args.backend)
         args.out.mkdir(parents=True, exist_ok=True)
         for stale in ("bag", "report"):
             shutil.rmtree(args.out / stale, ignore_errors=True)

@@ -35,7 +35,7 @@ from dptracker_interfaces.srv import InitTrack
 
 from . import bag_report
 from .conversions import frame_to_image, stamp_to_ns
-from .demo import EXPORT_WAIT_S, NODE_START_WAIT_S, DemoError, Monitor, _executable, check_model
+from .demo import NODE_START_WAIT_S, DemoError, Monitor, _executable, check_model, export_default_path
 from .topics import GROUND_TRUTH_QOS
 
 IMAGE_TOPIC = "/camera/image_raw"      # the node finds /camera/camera_info beside it
@@ -219,7 +219,6 @@ def run_flight(sequence: NightSequence, checkpoint: Path, out: Path, rate: float
         print(f"demo: node and controller starting, then flying {len(sequence)} frames at {rate:g} Hz with the "
               f"camera following the track (gain {gain:g}/s)", flush=True)
         monitor.wait_for_track_publisher(node, NODE_START_WAIT_S)
-        monitor.wait_for_final_inference_path(node, EXPORT_WAIT_S)
         camera.wait_for_peers([node, controller], NODE_START_WAIT_S)
         flight = camera.fly(rate)
         # The last frame is never dropped (no newer one replaces it): once it has its Track, all are in.
@@ -284,6 +283,7 @@ def main(args) -> int:
     started = time.monotonic()
     try:
         check_model(args.checkpoint)
+        export_default_path(args.checkpoint, args.backend)
         args.out.mkdir(parents=True, exist_ok=True)
         for stale in ("bag", "report"):
             shutil.rmtree(args.out / stale, ignore_errors=True)

@@ -44,7 +44,9 @@ fi
 
 pip_install() {
     # (drop pip's noise about a machine's empty file:// extra indexes)
-    "$VPY" -m pip install --disable-pip-version-check -q "$@" 2>&1 \
+    # --no-compile: Python compiles what it imports on first use; compiling every installed module
+    # (torch's thousands) up front costs a fresh set-up tens of seconds.
+    "$VPY" -m pip install --disable-pip-version-check --no-compile -q "$@" 2>&1 \
         | { grep -v "is ignored: it is neither a file nor a directory" || true; }
     [ "${PIPESTATUS[0]}" -eq 0 ]
 }
