@@ -153,11 +153,7 @@ def plot_cle(contents: BagContents, summary: dict, title: str, path: Path) -> No
     subtitle = ("no ground truth in the bag" if mean is None else
                 f"CLE mean {mean:.1f} px, success rate {rate:.1%} of {summary['frames_with_ground_truth']} frames")
     axis.set_title(f"{title}\n{subtitle}", fontsize=10)
-    axis.grid(alpha=0.3)
-    axis.legend(loc="upper right", fontsize=8)
-    figure.tight_layout()
-    figure.savefig(path)
-    plt.close(figure)
+    _finish(figure, axis, path)
 
 
 def plot_bearing(stamps_ns: np.ndarray, bearings_deg: np.ndarray, start_ns: int, title: str, path: Path) -> None:
@@ -179,6 +175,13 @@ def plot_bearing(stamps_ns: np.ndarray, bearings_deg: np.ndarray, start_ns: int,
     axis.set_xlabel("time (s)")
     axis.set_ylabel("bearing from the optical axis (deg)")
     axis.set_title(f"{title}\n{len(stamps_ns)} frames with a target direction (TRACKING)", fontsize=10)
+    _finish(figure, axis, path)
+
+
+def _finish(figure, axis, path: Path) -> None:
+    """The report's figures share their grid, legend and layout; written, then closed."""
+    import matplotlib.pyplot as plt
+
     axis.grid(alpha=0.3)
     axis.legend(loc="upper right", fontsize=8)
     figure.tight_layout()

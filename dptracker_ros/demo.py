@@ -87,6 +87,15 @@ def export_default_path(checkpoint: Path, backend: str) -> None:
         exported_graphs(model, kind)
 
 
+def prepare_flight(checkpoint: Path, backend: str, out: Path) -> None:
+    """What every demo flight needs first: a model that loads, its graphs, an output folder without an old bag."""
+    check_model(checkpoint)
+    export_default_path(checkpoint, backend)
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in ("bag", "report"):
+        shutil.rmtree(out / stale, ignore_errors=True)
+
+
 def write_synthetic_clip(directory: Path, frames: int, seed: int) -> Path:
     """A night flight from the generator as PNG frames (lossless) plus its ground truth."""
     sequence = generate_sequence(NightSequenceConfig(width=640, height=480, num_frames=frames, seed=seed))
@@ -307,11 +316,7 @@ def main(argv: list[str] | None = None) -> int:
         return follow.main(args)
     started = time.monotonic()
     try:
-        check_model(args.checkpoint)
-        export_default_path(args.checkpoint, args.backend)
-        args.out.mkdir(parents=True, exist_ok=True)
-        for stale in ("bag", "report"):
-            shutil.rmtree(args.out / stale, ignore_errors=True)
+        prepare_flight(args.checkpoint, args.backend, args.out)
         if args.video:
             source, ground_truth = args.video, None
         else:

@@ -15,7 +15,6 @@ of frames within WITHIN_WIDTHS of the image width.
 from __future__ import annotations
 
 import json
-import shutil
 import signal
 import subprocess
 import sys
@@ -35,7 +34,7 @@ from dptracker_interfaces.srv import InitTrack
 
 from . import bag_report
 from .conversions import frame_to_image, stamp_to_ns
-from .demo import NODE_START_WAIT_S, DemoError, Monitor, _executable, check_model, export_default_path
+from .demo import NODE_START_WAIT_S, DemoError, Monitor, _executable, prepare_flight
 from .topics import GROUND_TRUTH_QOS
 
 IMAGE_TOPIC = "/camera/image_raw"      # the node finds /camera/camera_info beside it
@@ -282,11 +281,7 @@ def main(args) -> int:
     """The follow demo with dptracker-demo's parsed arguments (frames, seed, rate, backend, checkpoint, out, gain)."""
     started = time.monotonic()
     try:
-        check_model(args.checkpoint)
-        export_default_path(args.checkpoint, args.backend)
-        args.out.mkdir(parents=True, exist_ok=True)
-        for stale in ("bag", "report"):
-            shutil.rmtree(args.out / stale, ignore_errors=True)
+        prepare_flight(args.checkpoint, args.backend, args.out)
         sequence = generate_sequence(NightSequenceConfig(width=640, height=480, num_frames=args.frames,
                                                          seed=args.seed))
         monitor, flight, bag = run_flight(sequence, args.checkpoint, args.out, args.rate, args.backend, args.gain)
