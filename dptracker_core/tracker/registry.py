@@ -58,17 +58,21 @@ def _export_in_child(function, source, directory, extra) -> None:
     function(source, directory, *extra)
 
 
-# A process that exits ends its daemon children, but would wait for one started after it began to:
-# once exiting, no export child starts (this handler runs before multiprocessing's own).
+# A process that exits must not wait for its exports: this handler (run before multiprocessing's own,
+# which would join them) kills them, and no export child starts after it. SIGKILL, since a child
+# started while the node was shutting down inherits its ignored SIGINT and SIGTERM.
 _starting_children = threading.Lock()
+_export_children: set = set()
 _exiting = False
 
 
 @atexit.register
-def _no_exports_once_exiting() -> None:
+def _end_exports_when_exiting() -> None:
     global _exiting
     with _starting_children:
         _exiting = True
+        for child in _export_children:
+            child.kill()
 
 
 STALE_PARTIAL_S = 3600   # a partial export this old was left by a process that ended mid-export
@@ -105,7 +109,10 @@ def _export_once(directory: pathlib.Path, kind, function, source, *extra):
             if _exiting:
                 raise RuntimeError(f"not exporting {directory.name}: the process is exiting")
             child.start()
+            _export_children.add(child)
         child.join()
+        with _starting_children:
+            _export_children.discard(child)
         if child.exitcode != 0:
             raise RuntimeError(f"exporting {directory.name} failed (exit code {child.exitcode}; its error is above)")
         try:
