@@ -62,35 +62,45 @@ class DemoError(RuntimeError):
     """A demo step that cannot go on; said in one line."""
 
 
-def check_model(checkpoint: Path) -> None:
+def check_model(checkpoint: Path):
+    """The model of ``checkpoint``, loaded, or a DemoError saying why not."""
     if not checkpoint.is_file():
         raise DemoError(f"the default model {checkpoint} is missing (train it: tools/train_bundled_model.sh, "
                         "or pass --checkpoint)")
+    model = build_model("t", mine=False)
     try:
-        load_checkpoint(build_model("t", mine=False), checkpoint)
+        load_checkpoint(model, checkpoint)
     except CheckpointError as error:
         raise DemoError(f"the default model does not load: {error}") from None
+    return model
 
 
-def export_default_path(checkpoint: Path, backend: str) -> None:
-    """Export the graphs of the node's path for ``checkpoint`` now if the cache lacks them. A first
-    start of the node would track on torch meanwhile, and the flight's figures would be torch's."""
+def export_default_path(model, checkpoint: Path, backend: str) -> None:
+    """Export the graphs of the node's path for ``model`` (loaded from ``checkpoint``) now if the cache
+    lacks them. A first start of the node would track on torch meanwhile, and the flight's figures
+    would be torch's."""
     from dptracker_core.tracker.paths import choose_path
-    from dptracker_core.tracker.registry import exported_graphs, graph_kind, graphs_cached
+    from dptracker_core.tracker.registry import (
+        cache_root,
+        exported_graphs,
+        graph_kind,
+        graphs_cached,
+        weights_fingerprint,
+    )
 
     chosen = choose_path(checkpoint, backend)
     kind = graph_kind(chosen.backend, chosen.precision)
-    model = build_model("t", mine=False)
-    load_checkpoint(model, checkpoint)
-    if kind is not None and not graphs_cached(model, kind):
+    if kind is None:
+        return
+    cache = cache_root() / weights_fingerprint(model)
+    if not graphs_cached(model, kind, cache):
         print(f"demo: exporting this model's {chosen} graphs for the node (once per model and version)", flush=True)
-        exported_graphs(model, kind)
+        exported_graphs(model, kind, cache)
 
 
 def prepare_flight(checkpoint: Path, backend: str, out: Path) -> None:
     """What every demo flight needs first: a model that loads, its graphs, an output folder without an old bag."""
-    check_model(checkpoint)
-    export_default_path(checkpoint, backend)
+    export_default_path(check_model(checkpoint), checkpoint, backend)
     out.mkdir(parents=True, exist_ok=True)
     for stale in ("bag", "report"):
         shutil.rmtree(out / stale, ignore_errors=True)

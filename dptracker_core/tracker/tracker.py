@@ -28,7 +28,7 @@ from ..model.config import PATCH_SIZE, SEARCH_FACTOR, SEARCH_SIZE, TEMPLATE_FACT
 from .backends import InferenceBackend, TorchBackend
 from .paths import AUTO, InferencePath, choose_path, inference_threads
 from .postprocess import clip_box, damp_size, hann_window, map_box_back
-from .registry import create_backend, graph_kind, graphs_cached
+from .registry import cache_root, create_backend, graph_kind, graphs_cached, weights_fingerprint
 
 
 class TrackerInputError(ValueError):
@@ -224,13 +224,15 @@ class Tracker:
         config = config or _stored_config(checkpoint, path)
         chosen = choose_path(path, backend, precision, device)
         threads = inference_threads(num_threads, chosen.backend)
+        kind = graph_kind(chosen.backend, chosen.precision)
+        # The fingerprint hashes every weight: once, for the cache check and the backend both.
+        cache = cache_root() / weights_fingerprint(model) if kind is not None else None
 
         def make() -> InferenceBackend:
             return create_backend(chosen.backend, model, device=device, precision=chosen.precision,
-                                  num_threads=threads)
+                                  num_threads=threads, cache_dir=cache)
 
-        kind = graph_kind(chosen.backend, chosen.precision)
-        if export_in_background and kind is not None and not graphs_cached(model, kind):
+        if export_in_background and kind is not None and not graphs_cached(model, kind, cache):
             tracker = cls(backend=TorchBackend(model, device=device), config=config, **kwargs)
             tracker.path = InferencePath("torch", "fp32", f"while {chosen} is exported ({chosen.reason})")
             tracker.prepared = PreparedBackend(chosen, make)
