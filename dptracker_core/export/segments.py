@@ -26,7 +26,7 @@ from torch import nn
 from ..model import DPTracker, TokenStreams
 from ..model.gates import gate_probability
 from ..model.head import hann_window
-from .graphs import OUTPUT_NAMES, export_template_graph, quiet_exporter, read_manifest, stream_names, write_manifest
+from .graphs import OUTPUT_NAMES, export_graph, export_template_graph, read_manifest, stream_names, write_manifest
 
 # Prefixed: the exporter names internal values after ops ("view"), and a clash breaks the graph.
 SEQUENCE_STREAMS = ("seq_x", "seq_illu", "seq_view")
@@ -132,7 +132,6 @@ def export_segments_onnx(model: DPTracker, directory: str | os.PathLike) -> Segm
         raise ValueError(f"segmented export is for gated models without candidate elimination, not {config.name}")
     directory = pathlib.Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    quiet_exporter()
     model = model.eval()
     blocks = tuple(range(config.gated_from_block, config.depth))
     exported = SegmentedExport(directory, ".onnx", tuple(stream_names(model)), blocks)
@@ -141,18 +140,14 @@ def export_segments_onnx(model: DPTracker, directory: str | os.PathLike) -> Segm
     streams = export_template_graph(model, exported.template_path)
     with torch.no_grad():
         tokens = StemSegment(model)(*streams, search)
-        torch.onnx.export(StemSegment(model).eval(), (*streams, search), exported.path("stem"), dynamo=True,
-                          input_names=[*exported.streams, "search"], output_names=[n + NEXT for n in sequence],
-                          verbose=False)
-        torch.onnx.export(GatesSegment(model).eval(), (tokens[0],), exported.path("gates"), dynamo=True,
-                          input_names=[TOKENS], output_names=["probabilities"], verbose=False)
-        for index in blocks:
-            names = _sequence_names(model, model.backbone.blocks[index])
-            torch.onnx.export(BlockSegment(model, index).eval(), tuple(tokens[:len(names)]),
-                              exported.path(f"block_{index}"), dynamo=True, input_names=names,
-                              output_names=[n + NEXT for n in names], verbose=False)
-        torch.onnx.export(HeadSegment(model).eval(), (tokens[0],), exported.path("head"), dynamo=True,
-                          input_names=[TOKENS], output_names=list(OUTPUT_NAMES), verbose=False)
+    export_graph(StemSegment(model), (*streams, search), exported.path("stem"), [*exported.streams, "search"],
+                 [n + NEXT for n in sequence])
+    export_graph(GatesSegment(model), (tokens[0],), exported.path("gates"), [TOKENS], ["probabilities"])
+    for index in blocks:
+        names = _sequence_names(model, model.backbone.blocks[index])
+        export_graph(BlockSegment(model, index), tuple(tokens[:len(names)]), exported.path(f"block_{index}"),
+                     names, [n + NEXT for n in names])
+    export_graph(HeadSegment(model), (tokens[0],), exported.path("head"), [TOKENS], OUTPUT_NAMES)
     exported.write_manifest(variant=config.name)
     return exported
 

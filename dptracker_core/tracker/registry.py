@@ -15,34 +15,18 @@ import threading
 import time
 
 from ..environment import cache_root, restore_default_signals
+from ..export.graphs import export_code_signature
 from ..model import DPTracker
 from .backends import InferenceBackend, OnnxRuntimeBackend, OpenVinoBackend, OpenVinoSegmentedBackend, TorchBackend
 
 BACKENDS = ("torch", "onnxruntime", "openvino")
 
 
-def _export_code_versions() -> bytes:
-    """The source of everything an export depends on, and the versions of torch, the runtimes and NNCF."""
-    from importlib import metadata
-
-    package = pathlib.Path(__file__).resolve().parent.parent
-    # The int8 export also depends on its calibration crops: the scene generator and the crop code.
-    sources = sorted([*(package / "model").glob("*.py"), *(package / "export").glob("*.py"),
-                      *(package / "synthetic").glob("*.py"), package / "crop.py"])
-    versions = []
-    for name in ("torch", "onnx", "onnxruntime", "openvino", "nncf"):
-        try:
-            versions.append(f"{name}={metadata.version(name)}")
-        except metadata.PackageNotFoundError:
-            versions.append(f"{name}=none")
-    return b"".join(p.read_bytes() for p in sources) + ";".join(versions).encode()
-
-
 def weights_fingerprint(model: DPTracker) -> str:
     """Identifies the configuration, weights, export code and library versions, so an export is
     reused only for the same network built by the same code with the same runtimes."""
     digest = hashlib.sha256(repr(model.config).encode())
-    digest.update(_export_code_versions())
+    digest.update(export_code_signature())
     for key, tensor in model.state_dict().items():
         digest.update(key.encode())
         digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
