@@ -31,7 +31,8 @@
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
   <!-- Optional inference backend, installed by rosdep only with DPTRACKER_BACKENDS=all set.
-       OpenVINO (the other one) and NNCF (its int8 quantizer) have no rosdep key: pip install openvino nncf. -->
+       OpenVINO (the other one), NNCF (its int8 quantizer) and the ONNX exporter's onnxscript have no rosdep
+       key: pip install openvino nncf onnxscript. -->
   <exec_depend condition="$DPTRACKER_BACKENDS == all">python3-onnxruntime-pip</exec_depend>
   <exec_depend>python3-aiohttp</exec_depend>
 

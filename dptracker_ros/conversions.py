@@ -14,7 +14,7 @@ import numpy as np
 import PIL.Image
 from sensor_msgs.msg import CompressedImage, Image
 
-from .core import InputError
+from .errors import InputError
 
 DEFAULT_MAX_PIXELS = 4096 * 4096
 

@@ -28,6 +28,7 @@ from typing import Protocol
 
 from dptracker_core.tracker import TrackerConfig, TrackerInputError, TrackState
 
+from .errors import InputError
 from .levels import ERROR, OK, WARN
 from .statistics import BoxError, GroundTruthMatcher, Prediction, TrackStatistics, box_error
 
@@ -36,10 +37,6 @@ INPUT_ERROR_HOLD_S = 5.0        # health stays ERROR this long after a bad frame
 LOG_REPEAT_S = 30.0             # the same error message is logged at most this often
 TIME_BASE_JUMP_NS = 1_000_000_000   # stamps further back than this start a new time base (bag loop, restart)
 IDLE_BOX = (0.0, 0.0, 0.0, 0.0)
-
-
-class InputError(ValueError):
-    """An input message that cannot be used, with the reason (the decoders raise subclasses)."""
 
 
 @dataclasses.dataclass(frozen=True)

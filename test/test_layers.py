@@ -118,6 +118,12 @@ def test_the_node_imports_neither_plotting_nor_training_data():
                                                       "dptracker_core.eval", "dptracker_core.synthetic"))}
 
 
+def test_the_console_loads_no_tracker():
+    """The web console only relays messages: it starts in about a second and without torch's memory."""
+    modules = modules_after_import("import dptracker_ros.console.main")
+    assert not {m for m in modules if m == "torch" or m.startswith("dptracker_core.tracker")}
+
+
 def test_the_demo_does_not_import_the_training_data_package():
     modules = modules_after_import("import dptracker_ros.demo")
     assert "dptracker_core.synthetic" in modules

@@ -17,8 +17,8 @@ ROSDEP_KEYS = {
     "visualization_msgs": "visualization_msgs",
 }
 # Optional inference backends: imported only inside the functions that use them.
-OPTIONAL = {"onnxruntime", "openvino", "nncf"}
-NO_ROSDEP_KEY = {"openvino", "nncf"}   # pip install openvino nncf (README)
+OPTIONAL = {"onnxruntime", "openvino", "nncf", "onnx", "onnx_ir", "onnxscript"}
+NO_ROSDEP_KEY = {"openvino", "nncf", "onnx", "onnx_ir", "onnxscript"}   # pip install openvino nncf onnxscript (README)
 OWN = {"dptracker_core", "dptracker_ros"}
 
 

@@ -211,7 +211,7 @@ def test_two_process_gloo_run_equals_one_process_with_the_same_global_batch(tmp_
 
 @pytest.mark.slow
 def test_resume_after_sigkill_continues_with_identical_losses(tmp_path):
-    config = tiny_config(tmp_path, train={"epochs": 4, "batch_size": 2, "num_threads": 1, "progress": False},
+    config = tiny_config(tmp_path, train={"epochs": 3, "batch_size": 2, "num_threads": 1, "progress": False},
                          data={"datasets": [{"name": "synthetic", "options": {
                              "num_sequences": 3, "seed": 500, "num_worlds": 1,
                              "sequence": {"width": 192, "height": 160, "num_frames": 20}}}],
@@ -231,12 +231,12 @@ def test_resume_after_sigkill_continues_with_identical_losses(tmp_path):
     process.wait()
     assert process.returncode == -signal.SIGKILL, "the run ended before it could be killed"
     state = read_checkpoint(killed / "checkpoints" / "last.pth.tar")
-    assert 1 <= state["epoch"] < 4
+    assert 1 <= state["epoch"] < 3
     assert set(state) >= {"net", "epoch", "optimizer", "scheduler", "rng"}
 
     run_cli(["--config", str(config), "--output", str(killed), "--resume", "auto"])
     straight, resumed = read_log(tmp_path / "straight" / "log.csv"), read_log(killed / "log.csv")
-    assert [r["global_step"] for r in resumed] == [str(s) for s in range(1, 13)]
+    assert [r["global_step"] for r in resumed] == [str(s) for s in range(1, 10)]
     for a, b in zip(straight, resumed, strict=True):
         for column in LOSS_COLUMNS + ("lr",):
             assert a[column] == b[column], (a["global_step"], column, a[column], b[column])

@@ -40,6 +40,7 @@ import math
 import multiprocessing
 import os
 import random
+import shutil
 import sys
 import time
 from contextlib import nullcontext
@@ -455,7 +456,14 @@ class Trainer:
             last = self.checkpoint_dir / "last.pth.tar"
             save_checkpoint(last, self.net, **state)
             if epoch_file and self.config.train.keep_epoch_checkpoints:
-                save_checkpoint(self.checkpoint_dir / f"{self.net_type}_ep{self.epoch:04d}.pth.tar", self.net, **state)
+                # The epoch's file is the same bytes: a second name for them, not a second write
+                # (the next save of last.pth.tar replaces that name with a new file).
+                epoch = self.checkpoint_dir / f"{self.net_type}_ep{self.epoch:04d}.pth.tar"
+                epoch.unlink(missing_ok=True)
+                try:
+                    os.link(last, epoch)
+                except OSError:   # a file system without hard links
+                    shutil.copyfile(last, epoch)
         if self.env.distributed:
             dist.barrier()
 
