@@ -7,7 +7,7 @@ percentiles of milliseconds per frame; ``x_csrt`` is CSRT's median time divided
 by the tracker's, from the same run. The roofline columns say how far each path is from the
 hardware: its network's multiply-accumulates (counted once per variant on the first search crop,
 with torch's FLOP counter) per second, against this machine's fp32 matrix-multiply rate on T's
-block shapes, measured in the same run on one thread and scaled by the path's thread count. Reduced-precision runs also report their
+block shapes with the path's thread count, measured in the same run. Reduced-precision runs also report their
 largest box deviation from the fp32 run of the same variant and the largest
 forward-output error against torch fp32 on the first search crop.
 """
@@ -77,7 +77,8 @@ class BenchResult:
     path: str = ""                  # the backend and precision that ran (resolves "auto")
     threads: int = 1
     gflops: float | None = None            # the network's achieved GFLOP/s (2 FLOP per MAC)
-    roofline_percent: float | None = None  # of threads x the one-thread matmul rate
+    matmul_gflops: float | None = None     # the matmul rate at the same thread count, same run
+    roofline_percent: float | None = None  # gflops as a share of matmul_gflops
 
 
 GROUND_TRUTH_FILE = "groundtruth.txt"
@@ -117,11 +118,12 @@ def _peak_rss_mb() -> float:
 MATMUL_SHAPES = ((320, 192, 576), (320, 192, 192), (320, 192, 768), (320, 768, 192))
 
 
-def matmul_gflops(seconds: float = 1.0) -> float:
-    """This CPU's one-thread fp32 matrix-multiply rate on ``MATMUL_SHAPES``, GFLOP/s (best of 5 rounds)."""
+def matmul_gflops(threads: int = 1, seconds: float = 1.0) -> float:
+    """This CPU's fp32 matrix-multiply rate on ``MATMUL_SHAPES`` with ``threads`` threads, GFLOP/s
+    (best of 5 rounds)."""
     import torch
 
-    torch.set_num_threads(1)
+    torch.set_num_threads(threads)
     operands = [(torch.randn(m, k), torch.randn(k, n)) for m, k, n in MATMUL_SHAPES]
     flops = sum(2 * m * k * n for m, k, n in MATMUL_SHAPES)
     best = 0.0
@@ -235,8 +237,9 @@ def _default_checkpoint(variant: str, directory: pathlib.Path) -> str:
     return str(path)
 
 
-def run(configs, num_frames: int, seed: int, threads: int | str, checkpoints: dict) -> tuple[list[BenchResult], float]:
-    """The results of ``configs``, and the one-thread matmul rate (GFLOP/s) they are measured against."""
+def run(configs, num_frames: int, seed: int, threads: int | str, checkpoints: dict) -> tuple[list[BenchResult], dict]:
+    """The results of ``configs``, and the matmul rates (GFLOP/s by thread count) they are measured
+    against: one thread, and every thread count a network ran with."""
     context = multiprocessing.get_context("spawn")
     results, boxes, flops = [], {}, {}
     with tempfile.TemporaryDirectory(prefix="dptracker_bench_") as tmp:
@@ -245,8 +248,6 @@ def run(configs, num_frames: int, seed: int, threads: int | str, checkpoints: di
         for variant in {BenchConfig(c).variant for c in configs} - {"opencv"}:
             checkpoints.setdefault(variant, _default_checkpoint(variant, directory))
             flops[variant] = search_flops(variant, checkpoints[variant], directory)
-        rate = matmul_gflops()
-        print(f"fp32 matrix multiply, one thread, T's block shapes: {rate:.1f} GFLOP/s", flush=True)
         for spec in configs:
             queue = context.Queue()
             child = context.Process(target=_run_config, args=(spec, tmp, checkpoints, threads, queue))
@@ -255,6 +256,10 @@ def run(configs, num_frames: int, seed: int, threads: int | str, checkpoints: di
             child.join()
             print(format_row(result), flush=True)
             results.append(result)
+    # Measured after the networks, in this process: the limit of each thread count the paths used.
+    rates = {count: matmul_gflops(count) for count in sorted({1, *(r.threads for r in results)})}
+    for count, rate in rates.items():
+        print(f"fp32 matrix multiply, {count} thread(s), T's block shapes: {rate:.1f} GFLOP/s", flush=True)
     by_name = {r.name: r for r in results}
     csrt = by_name.get("opencv:csrt")
     for result in results:
@@ -263,11 +268,12 @@ def run(configs, num_frames: int, seed: int, threads: int | str, checkpoints: di
         config = BenchConfig(result.name)
         if not config.is_opencv and config.device == "cpu":
             result.gflops = flops[config.variant] / (result.median_ms / 1000) / 1e9
-            result.roofline_percent = 100 * result.gflops / (rate * result.threads)
+            result.matmul_gflops = rates[result.threads]
+            result.roofline_percent = 100 * result.gflops / result.matmul_gflops
         fp32 = config.fp32_twin if config.fp32_twin in boxes else f"{config.variant}:torch:fp32"
         if result.path and not result.path.endswith("fp32") and fp32 in boxes:
             result.max_box_deviation_px = float(np.abs(boxes[result.name] - boxes[fp32]).max())
-    return results, rate
+    return results, rates
 
 
 HEADER = (f"{'tracker':<22}{'path':<18}{'thr':>4}{'median ms':>10}{'p95 ms':>9}{'FPS':>8}{'RSS MB':>8}{'AUC %':>7}"
@@ -318,13 +324,14 @@ def main(argv: list[str] | None = None) -> int:
     checkpoints = {k: v for k, v in (("t", args.checkpoint_t), ("b", args.checkpoint_b)) if v}
     cpu = cpu_description()
     print(f"{args.frames} frames of 640x480, threads {args.threads}, {cpu}\n{HEADER}", flush=True)
-    results, rate = run(configs, args.frames, args.seed, args.threads, checkpoints)
+    results, rates = run(configs, args.frames, args.seed, args.threads, checkpoints)
     print("\nwith ratios to CSRT and deviations from fp32:\n" + HEADER)
     for result in results:
         print(format_row(result))
     if args.json:
         args.json.write_text(json.dumps({"cpu": cpu, "command": "dptracker-bench " + " ".join(argv or sys.argv[1:]),
-                                         "matmul_gflops_one_thread": rate,
+                                         "matmul_gflops_one_thread": rates[1],
+                                         "matmul_gflops_by_threads": {str(k): v for k, v in rates.items()},
                                          "results": [dataclasses.asdict(r) for r in results]}, indent=1))
     return 0
 

@@ -15,10 +15,12 @@ def test_bench_json_has_the_cpu_the_matmul_rate_and_each_paths_share_of_it(tmp_p
     assert "AVX512-VNNI" in record["cpu"] and "AMX" in record["cpu"]
     assert record["command"].startswith("dptracker-bench --frames 4")
     rate = record["matmul_gflops_one_thread"]
+    assert record["matmul_gflops_by_threads"] == {"1": rate}
     t, kcf = record["results"]
     assert (t["name"], t["threads"], kcf["name"]) == ("t:torch:fp32", 1, "opencv:kcf")
     # T runs about 2.4 G multiply-accumulates per search: GFLOP/s x seconds per frame gives that back.
     assert 3.0 < t["gflops"] * t["median_ms"] / 1000 < 7.0
+    assert t["matmul_gflops"] == rate
     assert t["roofline_percent"] == pytest.approx(100 * t["gflops"] / rate)
     assert kcf["gflops"] is None and kcf["roofline_percent"] is None
     assert "GFLOP/s" in capsys.readouterr().out
@@ -26,4 +28,4 @@ def test_bench_json_has_the_cpu_the_matmul_rate_and_each_paths_share_of_it(tmp_p
 
 def test_matmul_rate_is_a_rate_of_the_block_shapes():
     assert {k for _, k, _ in MATMUL_SHAPES} == {192, 768}
-    assert matmul_gflops(0.2) > 1.0
+    assert matmul_gflops(1, 0.2) > 1.0

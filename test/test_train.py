@@ -273,15 +273,11 @@ def test_config_files_load_and_reject_typos(tmp_path):
         load_config(REPO / "config" / "train_t.yaml", [], ["nosuch=/x"])
 
 
-@pytest.mark.slow
-def test_missing_dataset_root_is_a_clear_error(tmp_path):
-    result = subprocess.run([sys.executable, "-m", "dptracker_core.train.cli", "--config",
-                             str(REPO / "config" / "train_t.yaml"), "--root", f"lasot={tmp_path / 'absent'}",
-                             "model.pretrained=null"],
-                            cwd=REPO, check=False, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(REPO)})
-    assert result.returncode == 2
-    assert str(tmp_path / "absent") in result.stderr
-    result = subprocess.run([sys.executable, "-m", "dptracker_core.train.cli", "--config",
-                             str(REPO / "config" / "train_t.yaml"), f"model.pretrained={tmp_path / 'none.pth'}"],
-                            cwd=REPO, check=False, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(REPO)})
-    assert result.returncode == 2 and "none.pth" in result.stderr
+def test_missing_dataset_root_is_a_clear_error(tmp_path, capsys):
+    from dptracker_core.train.cli import main
+
+    assert main(["--config", str(REPO / "config" / "train_t.yaml"), "--root", f"lasot={tmp_path / 'absent'}",
+                 "model.pretrained=null"]) == 2
+    assert str(tmp_path / "absent") in capsys.readouterr().err
+    assert main(["--config", str(REPO / "config" / "train_t.yaml"), f"model.pretrained={tmp_path / 'none.pth'}"]) == 2
+    assert "none.pth" in capsys.readouterr().err
