@@ -264,6 +264,8 @@ class CodeRunningPayload:
         return (os.mkdir, (self.marker,))
 
 
+# The crafted pickle uses protocol 4; torch's safe loader warns about it before it refuses the file.
+@pytest.mark.filterwarnings("ignore:Detected pickle protocol 4:UserWarning")
 def test_pickle_that_calls_code_is_refused(tmp_path):
     marker = tmp_path / "payload_ran"
     CodeRunningPayload.marker = str(marker)
