@@ -15,6 +15,7 @@ turns towards the track, against the same flight with the head still (``dptracke
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import json
 import math
 import os
@@ -98,12 +99,19 @@ def export_default_path(model, checkpoint: Path, backend: str) -> None:
         exported_graphs(model, kind, cache)
 
 
-def prepare_flight(checkpoint: Path, backend: str, out: Path) -> None:
-    """What every demo flight needs first: a model that loads, its graphs, an output folder without an old bag."""
-    export_default_path(check_model(checkpoint), checkpoint, backend)
+def prepare_flight(checkpoint: Path, backend: str, out: Path, render=None):
+    """What every demo flight needs first: a model that loads, its graphs, an output folder without an
+    old bag. ``render()``, if given, runs meanwhile (the export runs in a child process, so a flight is
+    rendered on the other core); its result is returned."""
+    model = check_model(checkpoint)
     out.mkdir(parents=True, exist_ok=True)
     for stale in ("bag", "report"):
         shutil.rmtree(out / stale, ignore_errors=True)
+    with concurrent.futures.ThreadPoolExecutor(1) as pool:
+        exporting = pool.submit(export_default_path, model, checkpoint, backend)
+        rendered = render() if render else None
+        exporting.result()
+    return rendered
 
 
 def write_synthetic_clip(directory: Path, frames: int, seed: int) -> Path:
@@ -326,13 +334,11 @@ def main(argv: list[str] | None = None) -> int:
         return follow.main(args)
     started = time.monotonic()
     try:
-        prepare_flight(args.checkpoint, args.backend, args.out)
-        if args.video:
-            source, ground_truth = args.video, None
-        else:
+        def render() -> Path:
             print(f"demo: rendering a {args.frames}-frame synthetic night flight (seed {args.seed})", flush=True)
-            source = write_synthetic_clip(args.out / "clip", args.frames, args.seed)
-            ground_truth = source / GROUND_TRUTH_FILE
+            return write_synthetic_clip(args.out / "clip", args.frames, args.seed)
+        rendered = prepare_flight(args.checkpoint, args.backend, args.out, None if args.video else render)
+        source, ground_truth = (args.video, None) if args.video else (rendered, rendered / GROUND_TRUTH_FILE)
         console_socket = None
         if args.console:
             console_socket = (socket.socket(fileno=args.console_fd) if args.console_fd is not None
