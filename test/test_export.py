@@ -2,6 +2,7 @@
 import numpy as np
 import onnx
 import pytest
+import torch
 
 from dptracker_core.export.cli import main as export_main
 from dptracker_core.model import save_checkpoint
@@ -11,17 +12,26 @@ from dptracker_core.tracker.registry import create_backend
 
 from reference_data import reference_model, run_sequence
 
-pytestmark = pytest.mark.slow   # exports four graphs (about 75 s)
+pytestmark = pytest.mark.slow   # exports four graphs
+
+
+def refuse_tracing(*args, **kwargs):
+    raise AssertionError("traced: the shipped traced graphs do not fit this code; run tools/ship_traced_graphs.py")
 
 
 @pytest.fixture(scope="module", params=["t", "b"])
 def exported(request, tmp_path_factory):
+    """The reference weights exported from an empty cache: T's and B's default graphs come from the
+    package's shipped skeletons, without tracing; the tests below check their outputs."""
     variant = request.param
     model = reference_model(variant)
     checkpoint = tmp_path_factory.mktemp("ckpt") / "model.pth.tar"
     save_checkpoint(checkpoint, model)
     out = tmp_path_factory.mktemp(f"export_{variant}")
-    assert export_main(["--checkpoint", str(checkpoint), "--variant", variant, "--out", str(out)]) == 0
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("DPTRACKER_CACHE", str(tmp_path_factory.mktemp("empty_cache")))
+        patch.setattr(torch.onnx, "export", refuse_tracing)
+        assert export_main(["--checkpoint", str(checkpoint), "--variant", variant, "--out", str(out)]) == 0
     return variant, model, out
 
 

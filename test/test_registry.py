@@ -37,27 +37,28 @@ def test_a_failed_export_raises_and_leaves_nothing(tmp_path):
 
 @pytest.mark.slow
 def test_other_weights_of_a_traced_architecture_are_exported_without_tracing(tmp_path, monkeypatch):
-    """The second weights of an architecture go into the graph traced for the first; their graph gives
-    their own outputs, and an architecture not traced yet is traced."""
+    """An architecture without a skeleton is traced once; other weights of it go into that skeleton, and
+    their graph gives their own outputs."""
     import numpy as np
     import onnxruntime
     import torch
 
-    from dptracker_core.export.graphs import TemplateGraph, export_graph, stream_names
+    from dptracker_core.export.graphs import TemplateGraph, stream_names
+    from dptracker_core.export.traced import export_graph
     from dptracker_core.model import build_model
 
     monkeypatch.setenv("DPTRACKER_CACHE", str(tmp_path / "cache"))
-    torch.manual_seed(0)
-    first = build_model("t", mine=False)
+    traces = []
+    trace = torch.onnx.export
+    monkeypatch.setattr(torch.onnx, "export", lambda *args, **kwargs: traces.append(1) or trace(*args, **kwargs))
+    torch.manual_seed(0)   # prompt-free T: an architecture the package ships no skeleton for
+    first = build_model("t", mine=False, pfi=False, pip=False, dvp=False)
     torch.manual_seed(1)
-    second = build_model("t", mine=False)
+    second = build_model("t", mine=False, pfi=False, pip=False, dvp=False)
     template = torch.rand(1, 3, first.config.template_size, first.config.template_size)
-    export_graph(TemplateGraph(first), (template,), tmp_path / "first.onnx", ["template"], stream_names(first))
-
-    def no_tracing(*args, **kwargs):
-        raise AssertionError("traced again")
-    monkeypatch.setattr(torch.onnx, "export", no_tracing)
-    export_graph(TemplateGraph(second), (template,), tmp_path / "second.onnx", ["template"], stream_names(second))
+    for model, name in ((first, "first.onnx"), (second, "second.onnx")):
+        export_graph(TemplateGraph(model), (template,), tmp_path / name, ["template"], stream_names(model))
+    assert len(traces) == 1
     with torch.no_grad():
         expected = TemplateGraph(second)(template)
         first_outputs = TemplateGraph(first)(template)
@@ -66,8 +67,5 @@ def test_other_weights_of_a_traced_architecture_are_exported_without_tracing(tmp
     for output, want, other in zip(outputs, expected, first_outputs, strict=True):
         np.testing.assert_allclose(output, want.numpy(), rtol=0, atol=1e-4)
         assert np.abs(want.numpy() - other.numpy()).max() > 1e-2   # the weights made a difference
-
-    prompt_free = build_model("t", mine=False, pfi=False, pip=False, dvp=False)
-    with pytest.raises(AssertionError, match="traced again"):
-        export_graph(TemplateGraph(prompt_free), (template,), tmp_path / "third.onnx", ["template"],
-                     stream_names(prompt_free))
+    # The skeleton holds the graph, not the weights: a few hundred kilobytes at most.
+    assert all(p.stat().st_size < 1_000_000 for p in (tmp_path / "cache" / "traced").glob("*.onnx"))

@@ -11,31 +11,22 @@ survives export exactly:
 * B's candidate elimination is static-shaped (sort, gather, scatter) and its
   CTR_POINT template mask is the same for every box, so it is a graph constant.
 
-Tracing a graph is the slow part of an export (about 50 s for T's two graphs on one core), and the
-traced graph depends on the architecture, not on the weights: ``export_graph`` keeps each traced
-graph, unoptimised so that every weight is still an initializer named after its state-dict key, in
-the cache under a key of the architecture and the code that traced it, and exports other weights of
-the same architecture by writing their values into it (seconds).
+Each graph goes through ``export.traced.export_graph``: a network is traced once per architecture.
 """
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
-import logging
 import os
 import pathlib
-import shutil
-import tempfile
-import warnings
 
 import torch
 from torch import nn
 
-from ..environment import cache_root
 from ..model import DPTracker, TokenStreams
 from ..model.gates import GateExecution
 from ..model.head import hann_window
+from .traced import export_graph
 
 STREAM_NAMES = ("template_tokens", "template_illu", "template_view")
 OUTPUT_NAMES = ("score_map", "box")
@@ -110,101 +101,6 @@ def read_manifest(directory: str | os.PathLike) -> dict:
     if not manifest.is_file():
         raise FileNotFoundError(f"{directory} holds no DPTracker export (no {MANIFEST})")
     return json.loads(manifest.read_text())
-
-
-def quiet_exporter():
-    for name in ("torch.onnx", "torch.export", "torch._dynamo"):
-        logging.getLogger(name).setLevel(logging.ERROR)
-    # torch 2.13's own exporter copies pytree specs through a class it has deprecated; nothing of
-    # ours uses it, and the warning would reach every user of a first start.
-    warnings.filterwarnings("ignore", message=r"`isinstance\(treespec, LeafSpec\)` is deprecated",
-                            category=FutureWarning)
-
-
-def export_code_signature() -> bytes:
-    """The source of everything an export depends on, and the versions of torch, the runtimes and NNCF."""
-    from importlib import metadata
-
-    package = pathlib.Path(__file__).resolve().parent.parent
-    # The int8 export also depends on its calibration crops: the scene generator and the crop code.
-    sources = sorted([*(package / "model").glob("*.py"), *(package / "export").glob("*.py"),
-                      *(package / "synthetic").glob("*.py"), package / "crop.py"])
-    versions = []
-    for name in ("torch", "onnx", "onnxscript", "onnxruntime", "openvino", "nncf"):
-        try:
-            versions.append(f"{name}={metadata.version(name)}")
-        except metadata.PackageNotFoundError:
-            versions.append(f"{name}=none")
-    return b"".join(p.read_bytes() for p in sources) + ";".join(versions).encode()
-
-
-def _architecture_key(module: nn.Module, inputs: tuple[torch.Tensor, ...], input_names, output_names) -> str:
-    """What the traced graph of ``module`` depends on: its class, the shapes of its state and of its
-    inputs, the names, and the export code with its libraries; not the values of the weights."""
-    digest = hashlib.sha256(type(module).__qualname__.encode())
-    for key, tensor in module.state_dict().items():
-        digest.update(f"{key}:{tuple(tensor.shape)}:{tensor.dtype};".encode())
-    digest.update(repr([(tuple(x.shape), x.dtype) for x in inputs]).encode())
-    digest.update(repr((list(input_names), list(output_names))).encode())
-    digest.update(export_code_signature())
-    return digest.hexdigest()[:20]
-
-
-def _all_initializers(graph):
-    """The graph's initializers, those of its subgraphs (T's gated ``If`` branches) included."""
-    import onnx
-
-    yield from graph.initializer
-    for node in graph.node:
-        for attribute in node.attribute:
-            if attribute.type == onnx.AttributeProto.GRAPH:
-                yield from _all_initializers(attribute.g)
-
-
-def _write_weights(traced: pathlib.Path, module: nn.Module, path: pathlib.Path) -> None:
-    """``traced`` with the values of ``module``'s state written into its initializers, optimised
-    (constant folding: transposed weights become constants), saved as ``path``."""
-    import onnx
-    import onnx_ir
-    from onnx import numpy_helper
-    from onnxscript import optimizer
-
-    graph = onnx.load(traced)
-    state = {key: tensor.detach().cpu().contiguous().numpy() for key, tensor in module.state_dict().items()}
-    for initializer in _all_initializers(graph.graph):
-        if initializer.name not in state:
-            continue
-        value = state[initializer.name]
-        if tuple(initializer.dims) != value.shape or numpy_helper.to_array(initializer).dtype != value.dtype:
-            raise ValueError(f"the cached graph {traced} does not fit {initializer.name} {value.shape} {value.dtype}")
-        initializer.CopyFrom(numpy_helper.from_array(value, initializer.name))
-    model = onnx_ir.from_proto(graph)
-    optimizer.optimize_ir(model)
-    onnx_ir.save(model, path, external_data=f"{path.name}.data")
-
-
-def export_graph(module: nn.Module, inputs: tuple[torch.Tensor, ...], path: pathlib.Path,
-                 input_names, output_names) -> None:
-    """Write ``module`` applied to ``inputs`` as the ONNX graph ``path``, tracing only an architecture
-    the cache does not hold yet."""
-    module = module.eval()
-    traced_dir = cache_root() / "traced" / _architecture_key(module, inputs, input_names, output_names)
-    traced = traced_dir / "graph.onnx"
-    if not traced.is_file():
-        quiet_exporter()
-        traced_dir.parent.mkdir(parents=True, exist_ok=True)
-        partial = pathlib.Path(tempfile.mkdtemp(prefix=f".{traced_dir.name}-", dir=traced_dir.parent))
-        try:
-            with torch.no_grad():
-                torch.onnx.export(module, inputs, partial / traced.name, dynamo=True, optimize=False,
-                                  input_names=list(input_names), output_names=list(output_names), verbose=False)
-            try:
-                os.rename(partial, traced_dir)
-            except OSError:   # another process traced it first
-                pass
-        finally:
-            shutil.rmtree(partial, ignore_errors=True)
-    _write_weights(traced, module, path)
 
 
 def export_template_graph(model: DPTracker, path: pathlib.Path) -> tuple[torch.Tensor, ...]:

@@ -26,7 +26,8 @@ from torch import nn
 from ..model import DPTracker, TokenStreams
 from ..model.gates import gate_probability
 from ..model.head import hann_window
-from .graphs import OUTPUT_NAMES, export_graph, export_template_graph, read_manifest, stream_names, write_manifest
+from .graphs import OUTPUT_NAMES, export_template_graph, read_manifest, stream_names, write_manifest
+from .traced import export_graph
 
 # Prefixed: the exporter names internal values after ops ("view"), and a clash breaks the graph.
 SEQUENCE_STREAMS = ("seq_x", "seq_illu", "seq_view")

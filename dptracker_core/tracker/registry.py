@@ -15,7 +15,7 @@ import threading
 import time
 
 from ..environment import cache_root, restore_default_signals
-from ..export.graphs import export_code_signature
+from ..export.traced import export_code_signature
 from ..model import DPTracker
 from .backends import InferenceBackend, OnnxRuntimeBackend, OpenVinoBackend, OpenVinoSegmentedBackend, TorchBackend
 
