@@ -1,4 +1,5 @@
-"""Package data: the bundled default model (DPTracker-T; see docs/model-card.md) and its accuracy gate."""
+"""Package data: the bundled default model (DPTracker-T; see docs/model-card.md), its accuracy gate, and
+the traced graphs of T and B (``traced/``, see ``dptracker_core/export/traced.py``)."""
 from pathlib import Path
 
 
