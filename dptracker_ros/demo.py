@@ -81,19 +81,13 @@ def export_default_path(model, checkpoint: Path, backend: str) -> None:
     lacks them. A first start of the node would track on torch meanwhile, and the flight's figures
     would be torch's."""
     from dptracker_core.tracker.paths import choose_path
-    from dptracker_core.tracker.registry import (
-        cache_root,
-        exported_graphs,
-        graph_kind,
-        graphs_cached,
-        weights_fingerprint,
-    )
+    from dptracker_core.tracker.registry import cache_folder, exported_graphs, graph_kind, graphs_cached
 
     chosen = choose_path(checkpoint, backend)
     kind = graph_kind(chosen.backend, chosen.precision)
     if kind is None:
         return
-    cache = cache_root() / weights_fingerprint(model)
+    cache = cache_folder(model)
     if not graphs_cached(model, kind, cache):
         print(f"demo: exporting this model's {chosen} graphs for the node (once per model and version)", flush=True)
         exported_graphs(model, kind, cache)

@@ -6,7 +6,7 @@
 Traces T's and B's default graphs (template and search) afresh and ships their skeletons, so that a
 first export of any weights of these architectures needs no tracing (see
 ``dptracker_core/export/traced.py``). Run it after a change to the model or export code, or to the
-pinned torch/ONNX versions: ``test/test_registry.py`` fails until the shipped graphs fit the code.
+pinned torch/ONNX versions: ``test/test_export.py`` fails until the shipped graphs fit the code.
 About three minutes on one core.
 """
 import os

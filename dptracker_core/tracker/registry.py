@@ -127,7 +127,9 @@ def graph_kind(backend: str, precision: str) -> str | None:
     return "onnx"
 
 
-def _cache_folder(model: DPTracker, cache_dir: str | os.PathLike | None) -> pathlib.Path:
+def cache_folder(model: DPTracker, cache_dir: str | os.PathLike | None = None) -> pathlib.Path:
+    """Where ``model``'s exports are cached: ``cache_dir``, else its folder in the cache (the
+    fingerprint hashes every weight: compute it once per start and pass it on as ``cache_dir``)."""
     return pathlib.Path(cache_dir) if cache_dir else cache_root() / weights_fingerprint(model)
 
 
@@ -138,7 +140,7 @@ def graphs_cached(model: DPTracker, kind: str, cache_dir: str | os.PathLike | No
 
     reader = SegmentedExport if kind == "openvino-int8" else ExportedModel
     try:
-        reader.read(_cache_folder(model, cache_dir) / kind)
+        reader.read(cache_folder(model, cache_dir) / kind)
     except FileNotFoundError:
         return False
     return True
@@ -150,7 +152,7 @@ def exported_graphs(model: DPTracker, kind: str, cache_dir: str | os.PathLike | 
     from ..export import ExportedModel, export_onnx, export_openvino
     from ..export.segments import SegmentedExport, export_segments_onnx
 
-    root = _cache_folder(model, cache_dir)
+    root = cache_folder(model, cache_dir)
     if kind == "openvino-int8":
         segments = _export_once(root / "segments-onnx", SegmentedExport, export_segments_onnx, model)
         return _export_once(root / kind, SegmentedExport, _export_int8, segments)

@@ -28,7 +28,7 @@ from ..model.config import PATCH_SIZE, SEARCH_FACTOR, SEARCH_SIZE, TEMPLATE_FACT
 from .backends import InferenceBackend, TorchBackend
 from .paths import AUTO, InferencePath, choose_path, inference_threads
 from .postprocess import clip_box, damp_size, hann_window, map_box_back
-from .registry import cache_root, create_backend, graph_kind, graphs_cached, weights_fingerprint
+from .registry import cache_folder, create_backend, graph_kind, graphs_cached
 
 
 class TrackerInputError(ValueError):
@@ -226,7 +226,7 @@ class Tracker:
         threads = inference_threads(num_threads, chosen.backend)
         kind = graph_kind(chosen.backend, chosen.precision)
         # The fingerprint hashes every weight: once, for the cache check and the backend both.
-        cache = cache_root() / weights_fingerprint(model) if kind is not None else None
+        cache = cache_folder(model) if kind is not None else None
 
         def make() -> InferenceBackend:
             return create_backend(chosen.backend, model, device=device, precision=chosen.precision,
