@@ -16,7 +16,6 @@ torch and the ONNX libraries.
 """
 from __future__ import annotations
 
-import functools
 import hashlib
 import logging
 import os
@@ -53,7 +52,6 @@ def _versions(names) -> str:
     return ";".join(versions)
 
 
-@functools.cache   # read once per process: an export keys every one of its graphs with it
 def trace_code_signature() -> bytes:
     """The source a trace depends on (the model and the export wrappers), and the tracing libraries' versions."""
     package = pathlib.Path(__file__).resolve().parent.parent
@@ -61,7 +59,6 @@ def trace_code_signature() -> bytes:
     return b"".join(p.read_bytes() for p in sources) + _versions(("torch", "onnx", "onnxscript", "onnx-ir")).encode()
 
 
-@functools.cache
 def export_code_signature() -> bytes:
     """The source of everything an export depends on, and the versions of torch, the runtimes and NNCF."""
     package = pathlib.Path(__file__).resolve().parent.parent
