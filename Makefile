@@ -19,6 +19,11 @@ CONSOLE ?=
 FOLLOW ?=
 CONSOLE_PORT ?= 8642
 
+# Python keeps the bytecode of what it imports in the venv, also where the environment says not to
+# (PYTHONDONTWRITEBYTECODE=1): pip installs without compiling, so otherwise every process (each node
+# and tool a test or the demo starts) compiles torch's modules again, 3-4 s a start on a 2-core CPU.
+export PYTHONDONTWRITEBYTECODE :=
+
 .PHONY: setup setup-dev test demo check-prereqs clean
 
 check-prereqs:

@@ -44,8 +44,9 @@ fi
 
 pip_install() {
     # (drop pip's noise about a machine's empty file:// extra indexes)
-    # --no-compile: Python compiles what it imports on first use; compiling every installed module
-    # (torch's thousands) up front costs a fresh set-up tens of seconds.
+    # --no-compile: Python compiles what it imports on first use (the Makefile lets it write that
+    # bytecode); compiling every installed module (torch's thousands) up front costs a fresh set-up
+    # tens of seconds.
     "$VPY" -m pip install --disable-pip-version-check --no-compile -q "$@" 2>&1 \
         | { grep -v "is ignored: it is neither a file nor a directory" || true; }
     [ "${PIPESTATUS[0]}" -eq 0 ]
