@@ -6,7 +6,8 @@
 #                CONSOLE=1 also starts the web console on 127.0.0.1:$(CONSOLE_PORT) and prints its URL;
 #                FOLLOW=1 flies the closed-loop demo: a camera that turns as examples/follow_target.py commands
 # PYTEST_ARGS is passed to pytest, e.g.  make test PYTEST_ARGS="-k dds -x"; TEST_WORKERS=N parallel
-# pytest-xdist workers (default 2; a file's tests stay on one worker, each worker on its own DDS domain)
+# pytest-xdist workers (default 2; a file's tests stay on one worker, each worker on its own DDS domain;
+# files with slow tests are handed out first: test/conftest.py)
 
 PYTHON ?= python3.11
 VENV   ?= .venv
@@ -37,7 +38,7 @@ setup-dev:
 
 test: setup-dev
 	$(VENV)/bin/ruff check .
-	tools/netns_run.sh $(VENV)/bin/python -m pytest test -q -n $(TEST_WORKERS) --dist loadfile $(PYTEST_ARGS)
+	tools/netns_run.sh $(VENV)/bin/python -m pytest test -q -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder $(PYTEST_ARGS)
 
 demo: setup
 	$(if $(CONSOLE),$(PYTHON) tools/hold_port.py 127.0.0.1:$(CONSOLE_PORT) 3 --) tools/netns_run.sh \

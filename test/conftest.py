@@ -4,6 +4,7 @@ Tests marked `ros` talk over DDS. They must run inside the private network
 namespace that `make test` (tools/netns_run.sh) sets up; outside it they fail
 at once instead of sending discovery traffic onto the machine's network.
 """
+import collections
 import os
 import sys
 from pathlib import Path
@@ -22,6 +23,17 @@ os.environ.setdefault('OMP_NUM_THREADS', '1')
 _WORKER = os.environ.get('PYTEST_XDIST_WORKER', '')
 if _WORKER.startswith('gw'):
     os.environ['ROS_DOMAIN_ID'] = str(40 + int(_WORKER[2:]))
+
+
+def pytest_collection_modifyitems(config, items):
+    """Files with the most slow tests first, the rest as collected. `make test` hands whole files to
+    its workers in collection order (--dist loadfile --no-loadscope-reorder), so the long files start
+    at once and the short ones fill the end, instead of one worker finishing a long file alone."""
+    slow = collections.Counter(item.path for item in items if item.get_closest_marker('slow'))
+    first_index = {}
+    for index, item in enumerate(items):
+        first_index.setdefault(item.path, index)
+    items.sort(key=lambda item: (-slow[item.path], first_index[item.path]))
 
 
 @pytest.fixture(scope='session', autouse=True)

@@ -180,14 +180,14 @@ def test_rank_batches_partition_the_global_batch():
 def test_two_process_gloo_run_equals_one_process_with_the_same_global_batch(tmp_path):
     # MINE's mismatched pairs are formed within each rank's local batch (as officially), which
     # makes that one term depend on the split: it is switched off here; BatchNorms are synchronised.
-    overrides = ["loss.mine=0", "train.batch_size=4", "data.samples_per_epoch=12", "train.epochs=1"]
+    overrides = ["loss.mine=0", "train.batch_size=4", "data.samples_per_epoch=8", "train.epochs=1"]
     config = tiny_config(tmp_path)
     run_cli(["--config", str(config), "--output", str(tmp_path / "one"), *overrides])
     run_cli(["--config", str(config), "--output", str(tmp_path / "two"), *overrides], torchrun=2)
     one = read_checkpoint(tmp_path / "one" / "checkpoints" / "last.pth.tar")
     two = read_checkpoint(tmp_path / "two" / "checkpoints" / "last.pth.tar")
-    assert one["global_step"] == two["global_step"] == 3 and two["world_size"] == 2
-    initial = Trainer(load_config(config, ["train.batch_size=4", "data.samples_per_epoch=12"])).net.state_dict()
+    assert one["global_step"] == two["global_step"] == 2 and two["world_size"] == 2
+    initial = Trainer(load_config(config, ["train.batch_size=4", "data.samples_per_epoch=8"])).net.state_dict()
     # Adam turns rounding-level gradients into lr-sized steps (e.g. conv biases in front of a
     # BatchNorm, whose true gradient is 0), so single elements may differ by ~lr; the trajectory as
     # a whole must agree: the parameter difference is a tiny fraction of the parameter updates.
@@ -211,11 +211,8 @@ def test_two_process_gloo_run_equals_one_process_with_the_same_global_batch(tmp_
 
 @pytest.mark.slow
 def test_resume_after_sigkill_continues_with_identical_losses(tmp_path):
-    config = tiny_config(tmp_path, train={"epochs": 3, "batch_size": 2, "num_threads": 1, "progress": False},
-                         data={"datasets": [{"name": "synthetic", "options": {
-                             "num_sequences": 3, "seed": 500, "num_worlds": 1,
-                             "sequence": {"width": 192, "height": 160, "num_frames": 20}}}],
-                             "samples_per_epoch": 6, "max_gap": 10, "min_sequence_length": 10})
+    # Two epochs of three iterations: killed once the first epoch's checkpoint is written.
+    config = tiny_config(tmp_path, train={"epochs": 2, "batch_size": 2, "num_threads": 1, "progress": False})
     run_cli(["--config", str(config), "--output", str(tmp_path / "straight")])
 
     killed = tmp_path / "killed"
@@ -231,12 +228,12 @@ def test_resume_after_sigkill_continues_with_identical_losses(tmp_path):
     process.wait()
     assert process.returncode == -signal.SIGKILL, "the run ended before it could be killed"
     state = read_checkpoint(killed / "checkpoints" / "last.pth.tar")
-    assert 1 <= state["epoch"] < 3
+    assert state["epoch"] == 1
     assert set(state) >= {"net", "epoch", "optimizer", "scheduler", "rng"}
 
     run_cli(["--config", str(config), "--output", str(killed), "--resume", "auto"])
     straight, resumed = read_log(tmp_path / "straight" / "log.csv"), read_log(killed / "log.csv")
-    assert [r["global_step"] for r in resumed] == [str(s) for s in range(1, 10)]
+    assert [r["global_step"] for r in resumed] == [str(s) for s in range(1, 7)]
     for a, b in zip(straight, resumed, strict=True):
         for column in LOSS_COLUMNS + ("lr",):
             assert a[column] == b[column], (a["global_step"], column, a[column], b[column])
@@ -248,14 +245,14 @@ def test_resume_after_sigkill_continues_with_identical_losses(tmp_path):
 @pytest.mark.slow
 def test_time_box_checkpoints_mid_epoch_and_resumes(tmp_path):
     config = tiny_config(tmp_path, train={"epochs": 2, "batch_size": 2, "num_threads": 1, "progress": False,
-                                          "max_minutes": 1e-4})
+                                          "max_minutes": 1e-4}, data={"samples_per_epoch": 4})
     out = tmp_path / "boxed"
     run_cli(["--config", str(config), "--output", str(out)])
     state = read_checkpoint(out / "checkpoints" / "last.pth.tar")
     assert (state["epoch"], state["iteration"], state["global_step"]) == (0, 1, 1)
     run_cli(["--config", str(config), "--output", str(out), "--resume", "auto", "train.max_minutes=0"])
     state = read_checkpoint(out / "checkpoints" / "last.pth.tar")
-    assert (state["epoch"], state["iteration"], state["global_step"]) == (2, 0, 6)
+    assert (state["epoch"], state["iteration"], state["global_step"]) == (2, 0, 4)
 
 
 # --------------------------------------------------------------------------- config
