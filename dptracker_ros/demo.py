@@ -84,7 +84,7 @@ def export_default_path(model, checkpoint: Path, backend: str) -> None:
     from dptracker_core.tracker.registry import cache_folder, exported_graphs, graph_kind, graphs_cached
 
     chosen = choose_path(checkpoint, backend)
-    kind = graph_kind(chosen.backend, chosen.precision)
+    kind = graph_kind(chosen.backend, chosen.precision, model)
     if kind is None:
         return
     cache = cache_folder(model)

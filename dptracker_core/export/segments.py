@@ -1,7 +1,9 @@
-"""DPTracker-T's search graph cut into segments, for int8.
+"""DPTracker-T's search graph cut into segments, for the reduced-precision paths.
 
-NNCF cannot calibrate the one-graph export's ``If`` blocks (a branch that calibration never
-takes has no data), so the int8 path runs T's search as a chain of plain graphs instead:
+T's reduced paths run its search as a chain of plain graphs, the gates decided between them in
+fp32, so that a gate never flips on reduced-precision noise (and NNCF, which cannot calibrate the
+one-graph export's ``If`` blocks: a branch that calibration never takes has no data, gets plain
+graphs). int8 quantizes the gated blocks; bf16 compiles the stem and the blocks in bf16:
 
 * ``stem``: template streams + search crop -> the streams after the blocks that always run;
 * ``gates``: the token sequence -> the probability of every gated block (kept in fp32: the
@@ -202,13 +204,28 @@ class OpenVinoSegment:
         return {port.get_any_name(): result[port] for port in self.outputs}
 
 
-def compile_segments(core, exported: SegmentedExport, config: dict, models: dict | None = None) -> tuple:
-    """(template, chain) of an OpenVINO segmented export, compiled for the CPU with ``config``;
-    ``models`` (name -> ``ov.Model``) stands in for the files where given."""
+# Segments that a bf16 chain computes in bf16: those holding transformer blocks. The template
+# (once per track), the gates (the decisions) and the head (box precision) stay fp32.
+BF16_SEGMENTS = ("stem", "block_")
+OPENVINO_PRECISION_HINTS = {"fp32": "f32", "bf16": "bf16"}
+
+
+def segment_precision(name: str, precision: str) -> str:
+    """The precision segment ``name`` of a ``precision`` chain is compiled at ("fp32" or "bf16")."""
+    return precision if precision == "bf16" and name.startswith(BF16_SEGMENTS) else "fp32"
+
+
+def compile_segments(core, exported: SegmentedExport, config: dict, models: dict | None = None,
+                     precision: str = "fp32") -> tuple:
+    """(template, chain) of an OpenVINO segmented export, compiled for the CPU with ``config`` and
+    each segment's ``segment_precision``; ``models`` (name -> ``ov.Model``) stands in for the files
+    where given."""
     models = models or {}
 
     def compiled(name):
-        return OpenVinoSegment(core.compile_model(models.get(name, str(exported.path(name))), "CPU", config))
+        hint = OPENVINO_PRECISION_HINTS[segment_precision(name, precision)]
+        return OpenVinoSegment(core.compile_model(models.get(name, str(exported.path(name))), "CPU",
+                                                  {**config, "INFERENCE_PRECISION_HINT": hint}))
 
     return compiled("template"), SegmentChain(exported.blocks, {name: compiled(name) for name in exported.segments})
 
@@ -244,7 +261,7 @@ def _quantized(exported: SegmentedExport, models: dict, calibration) -> dict:
     import nncf
     import openvino as ov
 
-    template, chain = compile_segments(ov.Core(), exported, {"INFERENCE_PRECISION_HINT": "f32"}, models)
+    template, chain = compile_segments(ov.Core(), exported, {}, models)
     recorded: dict[str, list[dict]] = {name: [] for name in exported.segments}
     for template_crop, search_crop in calibration:
         chain(template({"template": template_crop}), search_crop,

@@ -153,19 +153,26 @@ class OpenVinoBackend(GraphBackend):
 
 class OpenVinoSegmentedBackend(GraphBackend):
     """DPTracker-T in OpenVINO as a chain of graphs (``export.segments``), the gates decided between
-    them in fp32: the int8 path (the gated blocks quantized; stem, gates and head in fp32), or the same chain in fp32."""
+    them in fp32: the int8 path (the gated blocks quantized), the bf16 path (``precision="bf16"`` on
+    fp32 segments: the stem and the blocks in bf16), or the chain in fp32. Template, gates and head
+    always run in fp32."""
 
     name = "openvino"
 
-    def __init__(self, exported, num_threads: int | None = 1):
+    def __init__(self, exported, num_threads: int | None = 1, precision: str | None = None):
         import openvino as ov
 
         from ..export.segments import compile_segments
 
         super().__init__(exported)
-        self.precision = exported.precision
+        if precision not in (None, "bf16"):
+            raise ValueError(f"a segmented export runs at its own precision or in bf16, not {precision!r}")
+        if precision == "bf16" and exported.precision != "fp32":
+            raise ValueError(f"bf16 compiles fp32 segments, not {exported.precision} ones")
+        self.precision = precision or exported.precision
         config = {"PERFORMANCE_HINT": "LATENCY", **({"INFERENCE_NUM_THREADS": num_threads} if num_threads else {})}
-        self._template, self._chain = compile_segments(ov.Core(), exported, config)
+        self._template, self._chain = compile_segments(ov.Core(), exported, config,
+                                                       precision="bf16" if precision == "bf16" else "fp32")
 
     def encode_template(self, template: torch.Tensor):
         return self._template({"template": template.numpy()})

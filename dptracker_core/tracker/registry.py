@@ -118,12 +118,19 @@ def _export_int8(segments, directory) -> None:
         export_segments_openvino(segments, directory, calibration_pairs())
 
 
-def graph_kind(backend: str, precision: str) -> str | None:
-    """The kind of exported graphs ``backend`` runs at ``precision`` (None: the eager torch model)."""
+SEGMENTED_KINDS = ("openvino-int8", "openvino-segments")
+
+
+def graph_kind(backend: str, precision: str, model: DPTracker) -> str | None:
+    """The kind of exported graphs ``backend`` runs at ``precision`` for ``model`` (None: the eager
+    torch model). A gated model (T) runs bf16 as a chain of fp32 segments compiled in bf16."""
     if backend == "torch":
         return None
     if backend == "openvino":
-        return "openvino-int8" if precision == "int8" else "openvino"
+        if precision == "int8":
+            return "openvino-int8"
+        gated = model.config.gated_from_block is not None
+        return "openvino-segments" if precision == "bf16" and gated else "openvino"
     return "onnx"
 
 
@@ -138,7 +145,7 @@ def graphs_cached(model: DPTracker, kind: str, cache_dir: str | os.PathLike | No
     from ..export import ExportedModel
     from ..export.segments import SegmentedExport
 
-    reader = SegmentedExport if kind == "openvino-int8" else ExportedModel
+    reader = SegmentedExport if kind in SEGMENTED_KINDS else ExportedModel
     try:
         reader.read(cache_folder(model, cache_dir) / kind)
     except FileNotFoundError:
@@ -147,15 +154,16 @@ def graphs_cached(model: DPTracker, kind: str, cache_dir: str | os.PathLike | No
 
 
 def exported_graphs(model: DPTracker, kind: str, cache_dir: str | os.PathLike | None = None):
-    """The model's exported graphs of ``kind`` ("onnx", "openvino", or "openvino-int8": T's segments,
-    calibrated), exporting on first use."""
+    """The model's exported graphs of ``kind`` ("onnx", "openvino", or T's segments: "openvino-int8"
+    calibrated, "openvino-segments" in fp32), exporting on first use."""
     from ..export import ExportedModel, export_onnx, export_openvino
-    from ..export.segments import SegmentedExport, export_segments_onnx
+    from ..export.segments import SegmentedExport, export_segments_onnx, export_segments_openvino
 
     root = cache_folder(model, cache_dir)
-    if kind == "openvino-int8":
+    if kind in SEGMENTED_KINDS:
         segments = _export_once(root / "segments-onnx", SegmentedExport, export_segments_onnx, model)
-        return _export_once(root / kind, SegmentedExport, _export_int8, segments)
+        convert = _export_int8 if kind == "openvino-int8" else export_segments_openvino
+        return _export_once(root / kind, SegmentedExport, convert, segments)
     onnx_export = _export_once(root / "onnx", ExportedModel, export_onnx, model)
     if kind == "onnx":
         return onnx_export
@@ -174,6 +182,9 @@ def create_backend(name: str, model: DPTracker, device: str = "cpu", precision: 
         if model.config.gated_from_block is None:
             raise ValueError(f"openvino int8 runs gated models (T) only, not {model.config.name}")
         return OpenVinoSegmentedBackend(exported_graphs(model, "openvino-int8", cache_dir), num_threads=num_threads)
+    if name == "openvino" and graph_kind(name, precision, model) == "openvino-segments":
+        return OpenVinoSegmentedBackend(exported_graphs(model, "openvino-segments", cache_dir),
+                                        num_threads=num_threads, precision=precision)
     if name == "openvino":
         return OpenVinoBackend(exported_graphs(model, "openvino", cache_dir), device=device, precision=precision,
                                num_threads=num_threads)

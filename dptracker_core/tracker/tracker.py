@@ -224,7 +224,7 @@ class Tracker:
         config = config or _stored_config(checkpoint, path)
         chosen = choose_path(path, backend, precision, device)
         threads = inference_threads(num_threads, chosen.backend)
-        kind = graph_kind(chosen.backend, chosen.precision)
+        kind = graph_kind(chosen.backend, chosen.precision, model)
         # The fingerprint hashes every weight: once, for the cache check and the backend both.
         cache = cache_folder(model) if kind is not None else None
 
