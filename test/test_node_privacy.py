@@ -2,6 +2,7 @@
 exported path between frames, writes nothing under $HOME but the project's cache and talks to no
 address but loopback."""
 import ast
+import contextlib
 import os
 import time
 from pathlib import Path
@@ -14,6 +15,20 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]   # the first start exports the
 
 AUDIT = Path(__file__).resolve().parent / "audit"
 LOOPBACK = ("127.", "::1", "localhost", "/")   # the last: AF_UNIX paths
+
+
+@contextlib.contextmanager
+def private_node(log_path: Path, env: dict, checkpoint: Path):
+    """The node on the ``auto`` path in ``env``, and a peer once its services are up; on leaving, the
+    peer is closed and the node must stop cleanly."""
+    with NodeProcess(log_path, env=env, checkpoint=checkpoint, backend="auto", image_qos="reliable") as node:
+        peer = RosPeer()
+        try:
+            peer.wait_ready(node, timeout=60)
+            yield node, peer
+        finally:
+            peer.close()
+        assert node.stop() == 0
 
 
 def private_env(home: Path, audit_log: Path) -> dict:
@@ -64,42 +79,28 @@ def test_first_and_cached_start_track_at_once_stay_private(tiny_checkpoint, tmp_
     audit_log = tmp_path / "audit.log"
     env = private_env(home, audit_log)
 
-    with NodeProcess(tmp_path / "first.log", env=env, checkpoint=tiny_checkpoint, backend="auto",
-                     image_qos="reliable") as node:
-        peer = RosPeer()
-        try:
-            peer.wait_ready(node, timeout=60)
-            assert "while openvino fp32 is exported" in node.output()
-            track_id = track_for(peer, node, 3)      # tracked on torch, before the export is done
-            assert inference_paths(peer, node) == ("torch fp32", "openvino fp32")
-            deadline, index = time.monotonic() + 600, 4   # the switch comes with the first frame after the export
-            while "switched from torch fp32 to openvino fp32" not in node.output():
-                assert time.monotonic() < deadline, node.output()
-                later = peer.publish_and_wait_track(peer.image_message(moving_block_frame(index % 40)), node)
-                assert later.track_id == track_id and later.state != later.STATE_IDLE   # the same track goes on
-                index += 1
-                time.sleep(0.5)
+    with private_node(tmp_path / "first.log", env, tiny_checkpoint) as (node, peer):
+        assert "while openvino fp32 is exported" in node.output()
+        track_id = track_for(peer, node, 3)      # tracked on torch, before the export is done
+        assert inference_paths(peer, node) == ("torch fp32", "openvino fp32")
+        deadline, index = time.monotonic() + 600, 4   # the switch comes with the first frame after the export
+        while "switched from torch fp32 to openvino fp32" not in node.output():
+            assert time.monotonic() < deadline, node.output()
             later = peer.publish_and_wait_track(peer.image_message(moving_block_frame(index % 40)), node)
-            assert later.track_id == track_id and later.state != later.STATE_IDLE
-            assert inference_paths(peer, node) == ("openvino fp32", "none")
-        finally:
-            peer.close()
-        assert node.stop() == 0
+            assert later.track_id == track_id and later.state != later.STATE_IDLE   # the same track goes on
+            index += 1
+            time.sleep(0.5)
+        later = peer.publish_and_wait_track(peer.image_message(moving_block_frame(index % 40)), node)
+        assert later.track_id == track_id and later.state != later.STATE_IDLE
+        assert inference_paths(peer, node) == ("openvino fp32", "none")
     assert noise_lines(node.output()) == []   # the export in the background is quiet too
     assert any((home / ".cache" / "dptracker").rglob("search.xml"))
     assert files_outside_cache(home) == []
 
     started = time.monotonic()
-    with NodeProcess(tmp_path / "cached.log", env=env, checkpoint=tiny_checkpoint, backend="auto",
-                     image_qos="reliable") as node:
-        peer = RosPeer()
-        try:
-            peer.wait_ready(node, timeout=60)
-            assert "inference path openvino fp32" in node.output()
-            track_for(peer, node, 2)
-        finally:
-            peer.close()
-        assert node.stop() == 0
+    with private_node(tmp_path / "cached.log", env, tiny_checkpoint) as (node, peer):
+        assert "inference path openvino fp32" in node.output()
+        track_for(peer, node, 2)
     assert time.monotonic() - started < 120
     assert noise_lines(node.output()) == [] and "exported" not in node.output()
     assert files_outside_cache(home) == []
