@@ -129,6 +129,10 @@ def export_onnx(model: DPTracker, directory: str | os.PathLike) -> ExportedModel
     return exported
 
 
+# OpenVINO's names (INFERENCE_PRECISION_HINT) of the precisions its backends run.
+OPENVINO_PRECISIONS = {"fp32": "f32", "bf16": "bf16", "fp16": "f16"}
+
+
 def export_openvino(onnx_export: ExportedModel, directory: str | os.PathLike) -> ExportedModel:
     """Convert both ONNX graphs to OpenVINO IR (float32 weights; precision is chosen at compile time)."""
     import openvino as ov

@@ -28,7 +28,14 @@ from torch import nn
 from ..model import DPTracker, TokenStreams
 from ..model.gates import gate_probability
 from ..model.head import hann_window
-from .graphs import OUTPUT_NAMES, export_template_graph, read_manifest, stream_names, write_manifest
+from .graphs import (
+    OPENVINO_PRECISIONS,
+    OUTPUT_NAMES,
+    export_template_graph,
+    read_manifest,
+    stream_names,
+    write_manifest,
+)
 from .traced import export_graph
 
 # Prefixed: the exporter names internal values after ops ("view"), and a clash breaks the graph.
@@ -207,7 +214,6 @@ class OpenVinoSegment:
 # Segments that a bf16 chain computes in bf16: those holding transformer blocks. The template
 # (once per track), the gates (the decisions) and the head (box precision) stay fp32.
 BF16_SEGMENTS = ("stem", "block_")
-OPENVINO_PRECISION_HINTS = {"fp32": "f32", "bf16": "bf16"}
 
 
 def segment_precision(name: str, precision: str) -> str:
@@ -223,7 +229,7 @@ def compile_segments(core, exported: SegmentedExport, config: dict, models: dict
     models = models or {}
 
     def compiled(name):
-        hint = OPENVINO_PRECISION_HINTS[segment_precision(name, precision)]
+        hint = OPENVINO_PRECISIONS[segment_precision(name, precision)]
         return OpenVinoSegment(core.compile_model(models.get(name, str(exported.path(name))), "CPU",
                                                   {**config, "INFERENCE_PRECISION_HINT": hint}))
 

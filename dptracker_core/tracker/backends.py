@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from ..environment import import_onnxruntime
+from ..export.graphs import OPENVINO_PRECISIONS
 from ..model import DPTracker
 from ..model.head import HeadPeak
 from .postprocess import hann_window
@@ -119,9 +120,6 @@ class OnnxRuntimeBackend(GraphBackend):
         return self.search.run(None, dict(zip(self._search_inputs, inputs, strict=True)))
 
 
-OPENVINO_PRECISIONS = {"fp32": "f32", "bf16": "bf16", "fp16": "f16"}
-
-
 class OpenVinoBackend(GraphBackend):
     name = "openvino"
 
@@ -171,8 +169,7 @@ class OpenVinoSegmentedBackend(GraphBackend):
             raise ValueError(f"bf16 compiles fp32 segments, not {exported.precision} ones")
         self.precision = precision or exported.precision
         config = {"PERFORMANCE_HINT": "LATENCY", **({"INFERENCE_NUM_THREADS": num_threads} if num_threads else {})}
-        self._template, self._chain = compile_segments(ov.Core(), exported, config,
-                                                       precision="bf16" if precision == "bf16" else "fp32")
+        self._template, self._chain = compile_segments(ov.Core(), exported, config, precision=precision or "fp32")
 
     def encode_template(self, template: torch.Tensor):
         return self._template({"template": template.numpy()})
