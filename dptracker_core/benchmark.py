@@ -7,7 +7,8 @@ percentiles of milliseconds per frame; ``x_csrt`` is CSRT's median time divided
 by the tracker's, from the same run. The roofline columns say how far each path is from the
 hardware: its network's multiply-accumulates (counted once per variant on the first search crop,
 with torch's FLOP counter) per second, against this machine's fp32 matrix-multiply rate on T's
-block shapes with the path's thread count, measured in the same run. Reduced-precision runs also report their
+block shapes with the path's thread count, sampled between the path's own frames (a shared machine's
+speed drifts within seconds; both figures are medians). Reduced-precision runs also report their
 largest box deviation from the fp32 run of the same variant and the largest
 forward-output error against torch fp32 on the first search crop.
 """
@@ -77,7 +78,7 @@ class BenchResult:
     path: str = ""                  # the backend and precision that ran (resolves "auto")
     threads: int = 1
     gflops: float | None = None            # the network's achieved GFLOP/s (2 FLOP per MAC)
-    matmul_gflops: float | None = None     # the matmul rate at the same thread count, same run
+    matmul_gflops: float | None = None     # the matmul rate, same threads, between its frames
     roofline_percent: float | None = None  # gflops as a share of matmul_gflops
 
 
@@ -116,25 +117,53 @@ def _peak_rss_mb() -> float:
 
 # T's block products at batch 1: 64 + 256 tokens of 192 channels (qkv, projection, MLP in and out).
 MATMUL_SHAPES = ((320, 192, 576), (320, 192, 192), (320, 192, 768), (320, 768, 192))
+# A shared machine's speed drifts by tens of percent within seconds (two-thread rates of 75 and
+# 113 GFLOP/s a minute apart on the AMD EPYC of docs/benchmarks/epyc-avx2.md), so the rate a path
+# is compared with is sampled between its own frames: a burst after every few frames.
+MATMUL_EVERY_FRAMES = 5
+MATMUL_ROUNDS_PER_BURST = 5
+# Before and after a burst: the time one runtime's idle workers spin before they sleep, so that
+# torch's and the tracker's threads never compete for the cores.
+MATMUL_SETTLE_S = 0.01
+
+
+class MatmulProbe:
+    """This CPU's fp32 matrix-multiply rate on ``MATMUL_SHAPES`` with ``threads`` threads (torch),
+    sampled in bursts; ``gflops`` is the median over every timed round."""
+
+    def __init__(self, threads: int):
+        import torch
+
+        torch.set_num_threads(threads)
+        self._operands = [(torch.randn(m, k), torch.randn(k, n)) for m, k, n in MATMUL_SHAPES]
+        self._flops = sum(2 * m * k * n for m, k, n in MATMUL_SHAPES)
+        self.rates: list[float] = []
+        self.burst()    # warm-up, not kept
+        self.rates.clear()
+
+    def burst(self) -> None:
+        import torch
+
+        time.sleep(MATMUL_SETTLE_S)
+        for _ in range(MATMUL_ROUNDS_PER_BURST):
+            start = time.perf_counter()
+            for a, b in self._operands:
+                torch.mm(a, b)
+            self.rates.append(self._flops / (time.perf_counter() - start) / 1e9)
+        time.sleep(MATMUL_SETTLE_S)
+
+    @property
+    def gflops(self) -> float:
+        return float(np.median(self.rates))
 
 
 def matmul_gflops(threads: int = 1, seconds: float = 1.0) -> float:
-    """This CPU's fp32 matrix-multiply rate on ``MATMUL_SHAPES`` with ``threads`` threads, GFLOP/s
-    (best of 5 rounds)."""
-    import torch
-
-    torch.set_num_threads(threads)
-    operands = [(torch.randn(m, k), torch.randn(k, n)) for m, k, n in MATMUL_SHAPES]
-    flops = sum(2 * m * k * n for m, k, n in MATMUL_SHAPES)
-    best = 0.0
-    for _ in range(5):
-        start, repeats = time.perf_counter(), 0
-        while time.perf_counter() - start < seconds / 5:
-            for a, b in operands:
-                torch.mm(a, b)
-            repeats += 1
-        best = max(best, flops * repeats / (time.perf_counter() - start) / 1e9)
-    return best
+    """The median matrix-multiply rate of ``MatmulProbe`` over ``seconds`` of bursts, GFLOP/s."""
+    probe = MatmulProbe(threads)
+    start = time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        probe.burst()
+    return probe.gflops
 
 
 def search_flops(variant: str, checkpoint: str, directory: pathlib.Path) -> float:
@@ -185,12 +214,16 @@ def _run_config(spec: str, directory: str, checkpoints: dict, requested_threads:
                                           backend=config.parts[1], device=config.device,
                                           precision=config.precision, num_threads=requested_threads)
         threads = _threads_for(requested_threads, BenchConfig(f"{config.variant}:{tracker.path.backend}:fp32"))
+    # The hardware limit of a CPU network, measured between its frames with its thread count.
+    probe = MatmulProbe(threads) if not config.is_opencv and config.device == "cpu" else None
     tracker.initialize(first, ground_truth[0])
     times, boxes = [], [list(ground_truth[0])]
-    for image in frames:
+    for index, image in enumerate(frames):
         start = time.perf_counter()
         boxes.append(list(tracker.track(image).box))
         times.append((time.perf_counter() - start) * 1000)
+        if probe and index % MATMUL_EVERY_FRAMES == MATMUL_EVERY_FRAMES - 1:
+            probe.burst()
     boxes = np.array(boxes, dtype=np.float64)
     success, precision = _accuracy(boxes, ground_truth)
     peak_rss_mb = _peak_rss_mb()
@@ -199,8 +232,11 @@ def _run_config(spec: str, directory: str, checkpoints: dict, requested_threads:
     if not config.is_opencv and tracker.path.precision != "fp32":
         forward_error = _forward_error(tracker, first, ground_truth[0], checkpoints[config.variant], config.variant)
     median = float(np.median(times))
+    if probe and not probe.rates:
+        probe.burst()
     queue.put((BenchResult(spec, median, float(np.percentile(times, 95)), 1000 / median, peak_rss_mb, success,
-                           precision, forward_max_error=forward_error, path=path, threads=threads), boxes))
+                           precision, forward_max_error=forward_error, path=path, threads=threads,
+                           matmul_gflops=probe.gflops if probe else None), boxes))
 
 
 def _forward_error(tracker, image, box, checkpoint, variant) -> float:
@@ -238,8 +274,9 @@ def _default_checkpoint(variant: str, directory: pathlib.Path) -> str:
 
 
 def run(configs, num_frames: int, seed: int, threads: int | str, checkpoints: dict) -> tuple[list[BenchResult], dict]:
-    """The results of ``configs``, and the matmul rates (GFLOP/s by thread count) they are measured
-    against: one thread, and every thread count a network ran with."""
+    """The results of ``configs``, and this machine's matmul rates (GFLOP/s by thread count) after
+    them: one thread, and every thread count a network ran with. Each path's roofline share is
+    against the rate sampled between its own frames (``BenchResult.matmul_gflops``)."""
     context = multiprocessing.get_context("spawn")
     results, boxes, flops = [], {}, {}
     with tempfile.TemporaryDirectory(prefix="dptracker_bench_") as tmp:
@@ -256,7 +293,7 @@ def run(configs, num_frames: int, seed: int, threads: int | str, checkpoints: di
             child.join()
             print(format_row(result), flush=True)
             results.append(result)
-    # Measured after the networks, in this process: the limit of each thread count the paths used.
+    # Measured after the networks, in this process: the machine's rates, for the record.
     rates = {count: matmul_gflops(count) for count in sorted({1, *(r.threads for r in results)})}
     for count, rate in rates.items():
         print(f"fp32 matrix multiply, {count} thread(s), T's block shapes: {rate:.1f} GFLOP/s", flush=True)
@@ -268,7 +305,6 @@ def run(configs, num_frames: int, seed: int, threads: int | str, checkpoints: di
         config = BenchConfig(result.name)
         if not config.is_opencv and config.device == "cpu":
             result.gflops = flops[config.variant] / (result.median_ms / 1000) / 1e9
-            result.matmul_gflops = rates[result.threads]
             result.roofline_percent = 100 * result.gflops / result.matmul_gflops
         fp32 = config.fp32_twin if config.fp32_twin in boxes else f"{config.variant}:torch:fp32"
         if result.path and not result.path.endswith("fp32") and fp32 in boxes:
@@ -277,7 +313,7 @@ def run(configs, num_frames: int, seed: int, threads: int | str, checkpoints: di
 
 
 HEADER = (f"{'tracker':<22}{'path':<18}{'thr':>4}{'median ms':>10}{'p95 ms':>9}{'FPS':>8}{'RSS MB':>8}{'AUC %':>7}"
-          f"{'P@20 %':>8}{'x CSRT':>8}{'GFLOP/s':>8}{'% roof':>7}{'box dev px':>11}{'fwd err':>9}")
+          f"{'P@20 %':>8}{'x CSRT':>8}{'GFLOP/s':>8}{'mm GF/s':>8}{'% roof':>7}{'box dev px':>11}{'fwd err':>9}")
 
 
 def format_row(r: BenchResult) -> str:
@@ -286,7 +322,7 @@ def format_row(r: BenchResult) -> str:
 
     return (f"{r.name:<22}{r.path:<18}{r.threads:>4}{r.median_ms:>10.2f}{r.p95_ms:>9.2f}{r.fps:>8.1f}"
             f"{r.peak_rss_mb:>8.0f}{r.success_auc:>7.1f}{r.precision_20px:>8.1f}{optional(r.x_csrt, 8, '.2f')}"
-            f"{optional(r.gflops, 8, '.1f')}{optional(r.roofline_percent, 7, '.0f')}"
+            f"{optional(r.gflops, 8, '.1f')}{optional(r.matmul_gflops, 8, '.1f')}{optional(r.roofline_percent, 7, '.0f')}"
             f"{optional(r.max_box_deviation_px, 11, '.3f')}{optional(r.forward_max_error, 9, '.2e')}")
 
 
