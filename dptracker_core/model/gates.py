@@ -34,8 +34,14 @@ def keep_where_active(active: torch.Tensor, new: torch.Tensor | None, old: torch
 
 
 def run_block_if(condition: torch.Tensor, block: nn.Module, x: torch.Tensor, illu, view):
-    """Run or skip ``block`` inside the graph (an ONNX ``If``)."""
-    streams = tuple(s for s in (x, illu, view) if s is not None)
+    """Run or skip ``block`` inside the graph (an ONNX ``If``).
+
+    Only the streams the block reads enter the ``If``: a block without PFI modules leaves the
+    prompt streams alone, so they go around it. (A runtime copies every stream into and out of
+    the branch it takes: three streams cost OpenVINO 0.3 ms a block on T, even skipped.)
+    """
+    prompts = (illu, view) if block.has_pfi else ()
+    streams = tuple(s for s in (x, *prompts) if s is not None)
 
     def run(*inputs):
         x_in, illu_in, view_in = (*inputs, None, None)[:3]
@@ -47,4 +53,6 @@ def run_block_if(condition: torch.Tensor, block: nn.Module, x: torch.Tensor, ill
         return tuple(s.clone() for s in inputs)
 
     out = torch.cond(condition, run, skip, streams)
+    if not prompts:
+        return out[0], illu, view
     return (*out, None, None)[:3]
