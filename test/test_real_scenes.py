@@ -1,5 +1,6 @@
 """Real-photograph scene sequences (training data), the low-light pipeline, and the evaluation-only
 distractor generator."""
+import dataclasses
 import subprocess
 import sys
 
@@ -87,6 +88,27 @@ def test_box_is_the_tight_box_of_the_rendered_cutout(image_root, seed):
         assert abs(xs.min() - x) <= 1.5 and abs(xs.max() + 1 - (x + w)) <= 1.5
         assert abs(ys.min() - y) <= 1.5 and abs(ys.max() + 1 - (y + h)) <= 1.5
         assert scene.visible[0]
+
+
+def test_a_deforming_target_changes_its_aspect_ratio_and_nothing_else_of_the_scene(image_root):
+    library = ImageLibrary.from_patterns(image_root, ["plain/*"], ["stamps/red.png"])
+    rigid_config = SceneConfig(width=320, height=240, num_frames=40, light_levels=("day",), light_weights=(1.0,),
+                               paste_probability=1.0, distractor_probability=0.0, occluder_probability=0.0,
+                               target_size=(40.0, 60.0))
+    rigid = SceneSequence(library, rigid_config, 5)
+    deforming = SceneSequence(library, dataclasses.replace(rigid_config, deform_amplitude=0.4), 5)
+    assert np.array_equal(rigid.cameras, deforming.cameras)
+    np.testing.assert_allclose(deforming.boxes[:, :2] + deforming.boxes[:, 2:] / 2,
+                               rigid.boxes[:, :2] + rigid.boxes[:, 2:] / 2, atol=1.0)   # same path
+    # Relative to the rigid target's, the box's aspect ratio swings by far more than rounding.
+    aspect_change = np.log(deforming.boxes[:, 2] / deforming.boxes[:, 3]) - np.log(rigid.boxes[:, 2] / rigid.boxes[:, 3])
+    assert np.ptp(aspect_change) > 0.2
+    # The box stays the tight box of the drawn cut-out (its hull polygon, stretched up to 1.5x: 2 px).
+    frame = deforming.frame(20).astype(int)
+    ys, xs = np.nonzero((frame[..., 0] > 128) & (frame[..., 2] < 128))
+    x, y, w, h = deforming.boxes[20]
+    assert abs(xs.min() - x) <= 2.0 and abs(xs.max() + 1 - (x + w)) <= 2.0
+    assert abs(ys.min() - y) <= 2.0 and abs(ys.max() + 1 - (y + h)) <= 2.0
 
 
 def test_night_is_darker_and_noisier_than_day():

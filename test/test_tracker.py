@@ -19,7 +19,7 @@ from dptracker_core.tracker import (
     set_torch_threads,
     stored_tracker_config,
 )
-from dptracker_core.tracker.postprocess import damp_size
+from dptracker_core.tracker.postprocess import damp_size, size_change_penalty
 
 from reference_data import reference_model, reference_path, run_sequence
 
@@ -178,6 +178,40 @@ def test_size_update_rate_damps_the_networks_size_and_not_its_centre(reference_f
     assert not np.allclose(ours[2:], network[2:])
     with pytest.raises(ValueError, match="size_update_rate"):
         TrackerConfig(size_update_rate=0.0)
+
+
+def test_size_change_penalty_is_one_without_change_and_falls_with_scale_and_aspect_change():
+    box = [0.0, 0.0, 40.0, 20.0]
+    assert size_change_penalty(box, [5.0, 5.0, 40.0, 20.0], 0.3) == 1.0       # moved, same size
+    assert size_change_penalty(box, [0.0, 0.0, 80.0, 40.0], 0.0) == 1.0       # k 0: no penalty
+    double, triple = (size_change_penalty(box, [0.0, 0.0, 40.0 * f, 20.0 * f], 0.3) for f in (2, 3))
+    assert 0.0 < triple < double < 1.0
+    # Growing and shrinking by the same factor cost the same (max(s, 1/s)).
+    assert size_change_penalty([0.0, 0.0, 80.0, 40.0], box, 0.3) == pytest.approx(double)
+    # Same area, other aspect ratio: penalised as well.
+    assert size_change_penalty(box, [0.0, 0.0, 20.0, 40.0], 0.3) < 1.0
+
+
+def test_scale_penalty_and_score_take_less_of_the_networks_size_change(reference_frames, reference_init_box):
+    model = reference_model("t")
+    configs = {"official": TrackerConfig(), "damped": TrackerConfig(size_update_rate=0.5),
+               "penalised": TrackerConfig(size_update_rate=0.5, scale_penalty=0.5),
+               "by_score": TrackerConfig(size_update_rate=0.5, size_rate_by_score=True)}
+    boxes, scores = {}, {}
+    for name, config in configs.items():
+        tracker = Tracker(model, config=config)
+        tracker.initialize(reference_frames[0], reference_init_box)
+        result = tracker.track(reference_frames[1])
+        boxes[name], scores[name] = np.array(result.box), result.score
+    start = np.log(reference_init_box[2:])
+    taken = {name: (np.log(box[2:]) - start) / (np.log(boxes["official"][2:]) - start) for name, box in boxes.items()}
+    np.testing.assert_allclose(taken["damped"], 0.5, rtol=1e-6)
+    penalty = size_change_penalty(reference_init_box, boxes["official"], 0.5)
+    assert penalty < 1.0
+    np.testing.assert_allclose(taken["penalised"], 0.5 * penalty, rtol=1e-6)
+    assert np.all(taken["by_score"] < 0.5)          # the peak's score is below 1
+    with pytest.raises(ValueError, match="scale_penalty"):
+        TrackerConfig(scale_penalty=-0.1)
 
 
 def test_checkpoint_carries_its_tracker_settings(tmp_path, tiny_checkpoint):

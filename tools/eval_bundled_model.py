@@ -34,6 +34,8 @@ HELD_OUT_OBJECTS = ("tuxpaint-stamps-default/usr/share/tuxpaint/stamps/vehicles/
 REAL_SEEDS = range(500000, 500016)        # training draws seeds 0 .. 199999
 DISTRACTOR_SEEDS = range(700000, 700008)
 VALIDATION_SEEDS = range(600000, 600016)  # on the training sources: for choosing tracker settings
+DEFORM_SEEDS = range(610000, 610016)      # the same, every target a cut-out that deforms
+DEFORM_AMPLITUDE = 0.35
 
 
 @dataclass
@@ -55,10 +57,11 @@ def darken(frame: np.ndarray, seed: int) -> np.ndarray:
     return np.clip(dark + rng.normal(0, 4, frame.shape), 0, 255).astype(np.uint8)
 
 
-def real_sequences(image_root: Path, num_frames: int, backgrounds, objects, seeds):
+def real_sequences(image_root: Path, num_frames: int, backgrounds, objects, seeds, deform_amplitude: float = 0.0):
     from dptracker_core.data.real_scenes import ImageLibrary, SceneConfig, SceneSequence
     library = ImageLibrary.from_patterns(image_root, backgrounds, objects)
-    config = SceneConfig(num_frames=num_frames, light_levels=("day",), light_weights=(1.0,))
+    config = SceneConfig(num_frames=num_frames, light_levels=("day",), light_weights=(1.0,),
+                         **({"paste_probability": 1.0, "deform_amplitude": deform_amplitude} if deform_amplitude else {}))
     for seed in seeds:
         scene = SceneSequence(library, config, seed)
         frames = [scene.frame(i) for i in range(num_frames)]
@@ -86,13 +89,13 @@ def distractor_sequences(num_frames: int):
 
 def write_sets(work: Path, image_root: Path, num_frames: int, validation: bool = False) -> dict[str, Path]:
     """The held-out sets, or with ``validation`` the sets that tracker settings are chosen on:
-    training sources under seeds that training never draws, by day and darkened (no Distractor set:
-    its generator stays unseen)."""
+    training sources under seeds that training never draws, by day and darkened, and by day with
+    deforming cut-outs (ValDeform; no Distractor set: its generator stays unseen)."""
     from dptracker_core.synthetic import write_uavdark_layout
     if validation:
         day, night = "ValDay", "ValNight"
         real = real_sequences(image_root, num_frames, *training_sources(), VALIDATION_SEEDS)
-        expected = {day: len(VALIDATION_SEEDS), night: len(VALIDATION_SEEDS)}
+        expected = {day: len(VALIDATION_SEEDS), night: len(VALIDATION_SEEDS), "ValDeform": len(DEFORM_SEEDS)}
     else:
         day, night = "RealDay", "RealNight"
         real = real_sequences(image_root, num_frames, HELD_OUT_BACKGROUNDS, HELD_OUT_OBJECTS, REAL_SEEDS)
@@ -103,7 +106,10 @@ def write_sets(work: Path, image_root: Path, num_frames: int, validation: bool =
     for day_sequence, night_sequence in real:
         write_uavdark_layout(roots[day], [day_sequence])
         write_uavdark_layout(roots[night], [night_sequence])
-    if not validation:
+    if validation:
+        write_uavdark_layout(roots["ValDeform"], (day_sequence for day_sequence, _ in real_sequences(
+            image_root, num_frames, *training_sources(), DEFORM_SEEDS, DEFORM_AMPLITUDE)))
+    else:
         write_uavdark_layout(roots["Distractor"], distractor_sequences(num_frames))
     return roots
 

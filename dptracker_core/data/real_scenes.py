@@ -137,6 +137,9 @@ class SceneConfig:
     occluder_probability: float = 0.3
     target_size: tuple = (14.0, 110.0)      # sqrt(area) of the target in the first frame, pixels
     min_visible_fraction: float = 0.5
+    # A cut-out target that deforms (a walking person, a flapping bird): its width and height
+    # stretch in opposite senses, area kept, by up to exp(+-amplitude), with periods of 8-40 frames.
+    deform_amplitude: float = 0.0
 
 
 @dataclass
@@ -196,6 +199,8 @@ class SceneSequence:
         if rng.random() < config.occluder_probability:
             self.occluder = self._crossing(rng, path, size0 / zoom[0])
         self._lamps(rng, scene_w, scene_h)
+        if self.target_is_cutout and config.deform_amplitude > 0:
+            self._deform(rng, self.target, config.deform_amplitude)
         self.boxes, self.visible = self._annotate()
 
     # ------------------------------------------------------------------ planning
@@ -229,6 +234,17 @@ class SceneSequence:
         transforms = np.stack([translation(*positions[i]) @ _similarity(scale[i], spin[i]) @ to_centre
                                for i in range(n)])
         return _Mover(index, transforms)
+
+    def _deform(self, rng: np.random.Generator, mover: _Mover, amplitude: float) -> None:
+        """Stretch ``mover`` about its centre, area-preserving, along an axis of its own. (Drawn
+        last, so that the rest of a scene is the same with and without deformation.)"""
+        obj = self.library.objects[mover.index]
+        stretch = np.exp(amplitude * _smooth(rng, self.config.num_frames, 8, 40))
+        axis = rng.uniform(0, np.pi)
+        to_centre = translation(-obj.shape[1] / 2, -obj.shape[0] / 2)
+        for i, factor in enumerate(stretch):
+            along = _similarity(1.0, axis) @ np.diag([factor, 1.0 / factor, 1.0]) @ _similarity(1.0, -axis)
+            mover.transforms[i] = mover.transforms[i] @ np.linalg.inv(to_centre) @ along @ to_centre
 
     def _look_alike(self, rng: np.random.Generator, centre: np.ndarray, size: float) -> _Mover:
         same = rng.random() < 0.6

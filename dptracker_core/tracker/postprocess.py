@@ -10,6 +10,8 @@ Each function reproduces ``lib/test/tracker/dptrack_{b,t}.py`` and
 """
 from __future__ import annotations
 
+import math
+
 from collections.abc import Sequence
 
 from ..model.head import hann_window
@@ -47,3 +49,18 @@ def damp_size(previous: Sequence[float], box: Sequence[float], rate: float) -> l
     width = previous[2] ** (1.0 - rate) * w ** rate
     height = previous[3] ** (1.0 - rate) * h ** rate
     return [x + 0.5 * (w - width), y + 0.5 * (h - height), width, height]
+
+
+def _padded_scale(width: float, height: float) -> float:
+    pad = 0.5 * (width + height)
+    return math.sqrt((width + pad) * (height + pad))
+
+
+def size_change_penalty(previous: Sequence[float], box: Sequence[float], k: float) -> float:
+    """SiamRPN's penalty on a change of shape, in (0, 1]: ``exp(-k (max(r, 1/r) max(s, 1/s) - 1))``
+    with ``s`` the change of the context-padded scale and ``r`` of the aspect ratio, from
+    ``previous`` to ``box`` (1 for no change, or for ``k`` 0)."""
+    scale = _padded_scale(box[2], box[3]) / _padded_scale(previous[2], previous[3])
+    ratio = (box[2] / box[3]) / (previous[2] / previous[3])
+    change = max(scale, 1.0 / scale) * max(ratio, 1.0 / ratio)
+    return math.exp(-k * (change - 1.0))

@@ -27,7 +27,7 @@ from ..model import CheckpointError, DPTracker, build_model, load_checkpoint, re
 from ..model.config import PATCH_SIZE, SEARCH_FACTOR, SEARCH_SIZE, TEMPLATE_FACTOR, TEMPLATE_SIZE
 from .backends import InferenceBackend, TorchBackend
 from .paths import AUTO, InferencePath, choose_path, inference_threads
-from .postprocess import clip_box, damp_size, hann_window, map_box_back
+from .postprocess import clip_box, damp_size, hann_window, map_box_back, size_change_penalty
 from .registry import cache_folder, create_backend, graph_kind, graphs_cached
 
 
@@ -67,10 +67,18 @@ class TrackerConfig:
     # of the way to the network's (geometrically; ``postprocess.damp_size``), for weights whose size
     # branch is noisy: a size that runs away widens the search crop until the target is lost in it.
     size_update_rate: float = 1.0
+    # SiamRPN's size update, off by default (0 and False): the rate above is also multiplied by
+    # ``postprocess.size_change_penalty`` with this k (the more the network's box changes scale and
+    # aspect ratio, the less of the change is taken) and, if ``size_rate_by_score``, by the peak's
+    # score, so that a doubtful frame keeps the size it had.
+    scale_penalty: float = 0.0
+    size_rate_by_score: bool = False
 
     def __post_init__(self):
         if not 0.0 < self.size_update_rate <= 1.0:
             raise ValueError(f"size_update_rate must be in (0, 1], got {self.size_update_rate}")
+        if self.scale_penalty < 0.0:
+            raise ValueError(f"scale_penalty must be >= 0, got {self.scale_penalty}")
 
 
 # The checkpoint entry with the tracker settings its weights were validated with ({field: value}).
@@ -308,13 +316,24 @@ class Tracker:
         response = self.window * peak.score_map
         pred_box = (peak.box.view(-1, 4).mean(dim=0) * self.config.search_size / crop.resize_factor).tolist()
         box = map_box_back(self.state, pred_box, self.config.search_size, crop.resize_factor)
-        if self.config.size_update_rate < 1.0:
-            box = damp_size(self.state, box, self.config.size_update_rate)
-        self.state = clip_box(box, height, width, margin=self.config.clip_margin)
         score = float(response.max())
+        rate = self._size_rate(box, float(peak.score_map.flatten()[response.argmax()]))
+        if rate < 1.0:
+            box = damp_size(self.state, box, rate)
+        self.state = clip_box(box, height, width, margin=self.config.clip_margin)
         self._update_state(score)
         self.timing = TrackTiming(cropped - started, predicted - cropped, time.perf_counter() - predicted)
         return TrackResult(tuple(self.state), score, self.track_state)
+
+    def _size_rate(self, box: Sequence[float], peak_score: float) -> float:
+        """How far this frame's size moves to the network's (``TrackerConfig``'s size fields)."""
+        config = self.config
+        rate = config.size_update_rate
+        if config.scale_penalty > 0.0:
+            rate *= size_change_penalty(self.state, box, config.scale_penalty)
+        if config.size_rate_by_score:
+            rate *= peak_score
+        return rate
 
     def _update_state(self, score: float) -> None:
         if score >= self.config.found_score:
