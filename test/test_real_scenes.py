@@ -111,6 +111,35 @@ def test_a_deforming_target_changes_its_aspect_ratio_and_nothing_else_of_the_sce
     assert abs(ys.min() - y) <= 2.0 and abs(ys.max() + 1 - (y + h)) <= 2.0
 
 
+def test_distractor_aware_scenes_put_same_class_look_alikes_inside_the_search_region(tmp_path):
+    rng = np.random.default_rng(1)
+    (tmp_path / "photos").mkdir()
+    cv2.imwrite(str(tmp_path / "photos" / "p.jpg"), cv2.cvtColor(_photo(rng), cv2.COLOR_RGB2BGR))
+    for cls, colours in (("cats", ((255, 0, 0), (200, 40, 0))), ("cars", ((0, 255, 0), (0, 200, 40)))):
+        (tmp_path / cls).mkdir()
+        for k, colour in enumerate(colours):
+            cv2.imwrite(str(tmp_path / cls / f"{k}.png"), cv2.cvtColor(_cutout(colour), cv2.COLOR_RGBA2BGRA))
+    library = ImageLibrary.from_patterns(tmp_path, ["photos/*"], ["*/*.png"])
+    assert library.object_classes == ["cars", "cars", "cats", "cats"]
+    assert library.same_class(2) == [3] and library.same_class(0) == [1]
+    config = SceneConfig(width=320, height=240, num_frames=2, paste_probability=1.0, distractor_probability=1.0,
+                         occluder_probability=0.0, distractor_offset=(0.8, 2.0), same_class_probability=1.0)
+    def offsets(config):
+        """Each look-alike's first-frame distance from the target, in target box sizes."""
+        for seed in range(12):
+            scene = SceneSequence(library, config, seed)
+            zoom = np.sqrt(abs(np.linalg.det(scene.cameras[0][:2, :2])))
+            size = np.sqrt(np.prod(scene.boxes[0, 2:]))
+            for mover in scene.distractors:
+                assert library.object_classes[mover.index] == library.object_classes[scene.target.index]
+                yield np.linalg.norm(mover.transforms[0, :2, 2] - scene.target.transforms[0, :2, 2]) * zoom / size
+
+    # At most 2 sizes away, give or take the target's own first-frame scale change (up to 1.5x).
+    near = list(offsets(config))
+    assert len(near) >= 12 and max(near) < 3.0
+    assert max(offsets(dataclasses.replace(config, distractor_offset=(1.5, 4.0)))) > 3.0
+
+
 def test_night_is_darker_and_noisier_than_day():
     rng = np.random.default_rng(1)
     low = rng.uniform(60, 200, (6, 8, 3)).astype(np.float32)

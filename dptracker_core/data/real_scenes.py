@@ -41,7 +41,12 @@ class ImageLibrary:
     backgrounds: list[np.ndarray] = field(default_factory=list)
     objects: list[np.ndarray] = field(default_factory=list)
     object_hulls: list[np.ndarray] = field(default_factory=list)   # (K, 2) convex hull of alpha > 0.5
+    object_classes: list[str] = field(default_factory=list)        # each cut-out's folder: its class
     files: list[str] = field(default_factory=list)
+
+    def same_class(self, index: int) -> list[int]:
+        """The other cut-outs of cut-out ``index``'s class (empty if it is alone in it)."""
+        return [k for k, name in enumerate(self.object_classes) if name == self.object_classes[index] and k != index]
 
     @classmethod
     def from_patterns(cls, root: str | Path, backgrounds: Sequence[str], objects: Sequence[str],
@@ -64,6 +69,7 @@ class ImageLibrary:
                 library.objects.append(cutout)
                 alpha_points = cv2.findNonZero((cutout[..., 3] > 127).astype(np.uint8))
                 library.object_hulls.append(cv2.convexHull(alpha_points).reshape(-1, 2).astype(np.float64) + 0.5)
+                library.object_classes.append(str(path.parent.relative_to(root)))
                 library.files.append(str(path.relative_to(root)))
         if not library.backgrounds or not library.objects:
             raise DatasetError(f"real_scenes: {len(library.backgrounds)} backgrounds and {len(library.objects)} "
@@ -134,6 +140,11 @@ class SceneConfig:
     light_weights: tuple = (0.3, 0.2, 0.5)
     paste_probability: float = 0.7          # target is a cut-out (else a region of the photograph)
     distractor_probability: float = 0.5
+    # Where look-alikes start, in target sizes from the target (the search crop reaches about 2), and
+    # how often one that is not the target's twin is another cut-out of its class rather than any:
+    # DaSiamRPN's finding is that trackers jump to look-alikes that training pairs rarely contain.
+    distractor_offset: tuple = (1.5, 4.0)
+    same_class_probability: float = 0.0
     occluder_probability: float = 0.3
     target_size: tuple = (14.0, 110.0)      # sqrt(area) of the target in the first frame, pixels
     min_visible_fraction: float = 0.5
@@ -249,7 +260,9 @@ class SceneSequence:
     def _look_alike(self, rng: np.random.Generator, centre: np.ndarray, size: float) -> _Mover:
         same = rng.random() < 0.6
         index = self.target.index if same else int(rng.integers(len(self.library.objects)))
-        offset = rng.uniform(1.5, 4.0) * size * np.array([np.cos(a := rng.uniform(0, 2 * np.pi)), np.sin(a)])
+        if not same and self.config.same_class_probability > 0 and rng.random() < self.config.same_class_probability:
+            index = int(rng.choice(self.library.same_class(self.target.index) or [self.target.index]))
+        offset = rng.uniform(*self.config.distractor_offset) * size * np.array([np.cos(a := rng.uniform(0, 2 * np.pi)), np.sin(a)])
         mover = self._mover(rng, index, centre + offset, size * rng.uniform(0.8, 1.25))
         if rng.random() < 0.5:   # a recoloured twin: mix the channels a little
             mover.tint = np.eye(3) * (1 - (w := rng.uniform(0.2, 0.7))) + w * rng.dirichlet(np.ones(3), 3)
