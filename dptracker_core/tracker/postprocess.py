@@ -11,12 +11,11 @@ Each function reproduces ``lib/test/tracker/dptrack_{b,t}.py`` and
 from __future__ import annotations
 
 import math
-
 from collections.abc import Sequence
 
 from ..model.head import hann_window
 
-__all__ = ["clip_box", "damp_size", "hann_window", "map_box_back"]
+__all__ = ["clip_box", "damp_size", "hann_window", "map_box_back", "size_change_penalty"]
 
 
 def map_box_back(previous: Sequence[float], pred_box: Sequence[float], search_size: int,
