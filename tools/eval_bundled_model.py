@@ -57,18 +57,22 @@ def darken(frame: np.ndarray, seed: int) -> np.ndarray:
     return np.clip(dark + rng.normal(0, 4, frame.shape), 0, 255).astype(np.uint8)
 
 
-def real_sequences(image_root: Path, num_frames: int, backgrounds, objects, seeds, deform_amplitude: float = 0.0):
+def real_sequences(image_root: Path, num_frames: int, backgrounds, objects, seeds, **scene):
+    """(seed, day sequence) of each seed: the library's photographs and cut-outs under the scene
+    generator's camera by day, with ``scene``'s SceneConfig fields on top."""
     from dptracker_core.data.real_scenes import ImageLibrary, SceneConfig, SceneSequence
     library = ImageLibrary.from_patterns(image_root, backgrounds, objects)
-    config = SceneConfig(num_frames=num_frames, light_levels=("day",), light_weights=(1.0,),
-                         **({"paste_probability": 1.0, "deform_amplitude": deform_amplitude} if deform_amplitude else {}))
+    config = SceneConfig(num_frames=num_frames, light_levels=("day",), light_weights=(1.0,), **scene)
     for seed in seeds:
-        scene = SceneSequence(library, config, seed)
-        frames = [scene.frame(i) for i in range(num_frames)]
-        kind = "cutout" if scene.target_is_cutout else "region"
-        yield (ClipSequence(f"real_{seed}_{kind}", frames, scene.boxes),
-               ClipSequence(f"real_{seed}_{kind}_night", [darken(f, seed * 1000 + i) for i, f in enumerate(frames)],
-                            scene.boxes))
+        scene_sequence = SceneSequence(library, config, seed)
+        kind = "cutout" if scene_sequence.target_is_cutout else "region"
+        yield seed, ClipSequence(f"real_{seed}_{kind}", [scene_sequence.frame(i) for i in range(num_frames)],
+                                 scene_sequence.boxes)
+
+
+def darkened(day: ClipSequence, seed: int) -> ClipSequence:
+    """``day`` under the fixed night rule (``darken``), frame by frame."""
+    return ClipSequence(f"{day.name}_night", [darken(f, seed * 1000 + i) for i, f in enumerate(day.frames)], day.boxes)
 
 
 def training_sources(config: Path = REPO / "config" / "train_bundled.yaml") -> tuple[list, list]:
@@ -103,12 +107,13 @@ def write_sets(work: Path, image_root: Path, num_frames: int, validation: bool =
     roots = {name: work / name for name in expected}
     if all(len(list((roots[k] / "anno").glob("*.txt"))) == n for k, n in expected.items()):
         return roots
-    for day_sequence, night_sequence in real:
+    for seed, day_sequence in real:
         write_uavdark_layout(roots[day], [day_sequence])
-        write_uavdark_layout(roots[night], [night_sequence])
+        write_uavdark_layout(roots[night], [darkened(day_sequence, seed)])
     if validation:
-        write_uavdark_layout(roots["ValDeform"], (day_sequence for day_sequence, _ in real_sequences(
-            image_root, num_frames, *training_sources(), DEFORM_SEEDS, DEFORM_AMPLITUDE)))
+        deforming = real_sequences(image_root, num_frames, *training_sources(), DEFORM_SEEDS,
+                                   paste_probability=1.0, deform_amplitude=DEFORM_AMPLITUDE)
+        write_uavdark_layout(roots["ValDeform"], (sequence for _, sequence in deforming))
     else:
         write_uavdark_layout(roots["Distractor"], distractor_sequences(num_frames))
     return roots

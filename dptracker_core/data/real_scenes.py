@@ -253,9 +253,10 @@ class SceneSequence:
         stretch = np.exp(amplitude * _smooth(rng, self.config.num_frames, 8, 40))
         axis = rng.uniform(0, np.pi)
         to_centre = translation(-obj.shape[1] / 2, -obj.shape[0] / 2)
+        from_centre = translation(obj.shape[1] / 2, obj.shape[0] / 2)
         for i, factor in enumerate(stretch):
             along = _similarity(1.0, axis) @ np.diag([factor, 1.0 / factor, 1.0]) @ _similarity(1.0, -axis)
-            mover.transforms[i] = mover.transforms[i] @ np.linalg.inv(to_centre) @ along @ to_centre
+            mover.transforms[i] = mover.transforms[i] @ from_centre @ along @ to_centre
 
     def _look_alike(self, rng: np.random.Generator, centre: np.ndarray, size: float) -> _Mover:
         same = rng.random() < 0.6

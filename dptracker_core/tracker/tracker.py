@@ -317,7 +317,7 @@ class Tracker:
         pred_box = (peak.box.view(-1, 4).mean(dim=0) * self.config.search_size / crop.resize_factor).tolist()
         box = map_box_back(self.state, pred_box, self.config.search_size, crop.resize_factor)
         score = float(response.max())
-        rate = self._size_rate(box, float(peak.score_map.flatten()[response.argmax()]))
+        rate = self._size_rate(box, peak.score_map, response)
         if rate < 1.0:
             box = damp_size(self.state, box, rate)
         self.state = clip_box(box, height, width, margin=self.config.clip_margin)
@@ -325,14 +325,15 @@ class Tracker:
         self.timing = TrackTiming(cropped - started, predicted - cropped, time.perf_counter() - predicted)
         return TrackResult(tuple(self.state), score, self.track_state)
 
-    def _size_rate(self, box: Sequence[float], peak_score: float) -> float:
-        """How far this frame's size moves to the network's (``TrackerConfig``'s size fields)."""
+    def _size_rate(self, box: Sequence[float], score_map: torch.Tensor, response: torch.Tensor) -> float:
+        """How far this frame's size moves to the network's (``TrackerConfig``'s size fields); the
+        score is the network's, unwindowed, at the peak of the windowed ``response``."""
         config = self.config
         rate = config.size_update_rate
         if config.scale_penalty > 0.0:
             rate *= size_change_penalty(self.state, box, config.scale_penalty)
         if config.size_rate_by_score:
-            rate *= peak_score
+            rate *= float(score_map.flatten()[response.argmax()])
         return rate
 
     def _update_state(self, score: float) -> None:
