@@ -251,8 +251,9 @@ def _forward_error(tracker, image, box, checkpoint, variant) -> float:
     config = tracker.config
     search = tracker.network_input(sample_target(image, box, config.search_factor, config.search_size).patch)
     template = tracker.network_input(sample_target(image, box, config.template_factor, config.template_size).patch)
-    ours = tracker.backend.predict(tracker.backend.encode_template(template), search, tracker.backend.ce_template_mask())
-    ref = reference.predict(reference.encode_template(template), search, reference.ce_template_mask())
+    ours = tracker.backend.predict(tracker.backend.encode_template(template), search, tracker.backend.ce_template_mask(),
+                                   tracker.window)
+    ref = reference.predict(reference.encode_template(template), search, reference.ce_template_mask(), tracker.window)
     return float(max((a - b).abs().max() for a, b in zip(ours, ref, strict=True)))
 
 

@@ -4,6 +4,7 @@ import onnx
 import pytest
 import torch
 
+from dptracker_core.crop import sample_target
 from dptracker_core.export.cli import main as export_main
 from dptracker_core.model import save_checkpoint
 from dptracker_core.tracker import PreparedBackend, Tracker
@@ -50,6 +51,36 @@ def test_fp32_backends_match_torch(exported, backend, reference_frames, referenc
     expected = run_sequence(Tracker(model), reference_frames, reference_init_box)
     tracker = Tracker(backend=create_backend(backend, model, cache_dir=out))
     np.testing.assert_allclose(run_sequence(tracker, reference_frames, reference_init_box), expected, rtol=0, atol=1e-2)
+
+
+@pytest.mark.parametrize("backend", ["onnxruntime", "openvino"])
+def test_the_window_is_a_graph_input(exported, backend, reference_frames, reference_init_box):
+    """The search graph reads the box where the window it is given puts the peak, as torch does, so
+    a tracker's window setting needs no new export; and a softer window changes the track."""
+    from dptracker_core.model.head import hann_window
+    from dptracker_core.tracker.tracker import TrackerConfig
+
+    variant, model, out = exported
+    graph, torch_backend = create_backend(backend, model, cache_dir=out), create_backend("torch", model)
+    tracker = Tracker(model)
+    template = tracker.network_input(sample_target(reference_frames[0], reference_init_box, 2.0, 128).patch)
+    crop = tracker.network_input(sample_target(reference_frames[1], reference_init_box, 4.0, 256).patch)
+    for cell in ((0, 0), (3, 12), (15, 15)):
+        window = torch.full((1, 1, 16, 16), 1e-3)
+        window[..., cell[0], cell[1]] = 1.0
+        ours = graph.predict(graph.encode_template(template), crop, graph.ce_template_mask(), window)
+        ref = torch_backend.predict(torch_backend.encode_template(template), crop, torch_backend.ce_template_mask(),
+                                    window)
+        np.testing.assert_allclose(ours.box.numpy(), ref.box.numpy(), rtol=0, atol=1e-4)
+        centre = ours.box[0, :2].numpy() * 16   # the box's centre lies in (or next to) the chosen cell
+        assert abs(centre[0] - cell[1] - 0.5) < 1.5 and abs(centre[1] - cell[0] - 0.5) < 1.5
+    frames = reference_frames if variant == "t" else reference_frames[:6]
+    soft = TrackerConfig(window_influence=0.0)
+    expected = run_sequence(Tracker(model, config=soft), frames, reference_init_box)
+    assert np.abs(expected - run_sequence(Tracker(model), frames, reference_init_box)).max() > 1.0
+    np.testing.assert_allclose(run_sequence(Tracker(backend=graph, config=soft), frames, reference_init_box),
+                               expected, rtol=0, atol=1e-2)
+    assert torch.equal(hann_window(16, 1.0), Tracker(model).window)
 
 
 def test_a_track_continues_across_the_switch_to_the_exported_path(exported, reference_frames, reference_init_box):

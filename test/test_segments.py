@@ -47,7 +47,7 @@ def test_fp32_chain_runs_the_eager_blocks_and_gives_the_eager_boxes(segments, fp
     for search in searches:
         with torch.inference_mode():
             eager = model.track(model.encode_template(template), search)["active_blocks"]
-        _, ran = backend._chain(backend.encode_template(template), search.numpy())
+        _, ran = backend._chain(backend.encode_template(template), search.numpy(), tracker.window.numpy())
         assert ran == eager
         patterns.add(tuple(eager))
     assert len(patterns) > 1 and all(len(p) < len(backend.exported.blocks) for p in patterns)

@@ -258,7 +258,8 @@ def test_time_box_checkpoints_mid_epoch_and_resumes(tmp_path):
 # --------------------------------------------------------------------------- config
 
 def test_config_files_load_and_reject_typos(tmp_path):
-    for name in ("train_b.yaml", "train_t.yaml", "train_synthetic.yaml", "train_bundled.yaml", "train_distractor.yaml"):
+    for name in ("train_b.yaml", "train_t.yaml", "train_synthetic.yaml", "train_bundled.yaml", "train_distractor.yaml",
+                 "train_scale.yaml"):
         config = load_config(REPO / "config" / name)
         assert config.data.datasets
     # The distractor-aware scene options are SceneConfig fields (RealSceneDataset builds it from them).
@@ -266,6 +267,12 @@ def test_config_files_load_and_reject_typos(tmp_path):
 
     scene = load_config(REPO / "config" / "train_distractor.yaml").data.datasets[0].options["scene"]
     assert SceneConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in scene.items()}).distractor_offset == (0.8, 2.0)
+    # The search crop's jitter reaches the pair sampler.
+    from dptracker_core.train.trainer import pair_processing
+
+    search = pair_processing(load_config(REPO / "config" / "train_scale.yaml", ["data.search_center_jitter=2.0"])).search
+    assert (search.scale_jitter, search.center_jitter, search.factor) == (0.4, 2.0, 4.0)
+    assert pair_processing(load_config(REPO / "config" / "train_distractor.yaml")).search.scale_jitter == 0.25
     t = load_config(REPO / "config" / "train_t.yaml", ["train.lr=1e-3"], ["got10k=/somewhere/GOT-10k"])
     assert t.train.lr == 1e-3 and t.mode == "prompt"
     assert [d.options["root"] for d in t.data.datasets if d.name == "got10k"] == ["/somewhere/GOT-10k"]

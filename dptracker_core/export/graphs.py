@@ -2,8 +2,9 @@
 
 A track runs two graphs: ``template`` (once per track: template crop -> its
 three token streams) and ``search`` (every frame: template streams + search crop
--> score map and the box at the peak of the Hann-windowed score map, with the
-size and offset branches run only around that peak). The model's behaviour
+-> score map and the box at the peak of the windowed score map, with the
+size and offset branches run only around that peak; the window is an input, so
+that the tracker's window setting needs no new export). The model's behaviour
 survives export exactly:
 
 * T's gated blocks become ONNX ``If`` nodes (``torch.cond``), so the graph runs
@@ -25,11 +26,16 @@ from torch import nn
 
 from ..model import DPTracker, TokenStreams
 from ..model.gates import GateExecution
-from ..model.head import hann_window
 from .traced import export_graph
 
 STREAM_NAMES = ("template_tokens", "template_illu", "template_view")
 OUTPUT_NAMES = ("score_map", "box")
+WINDOW = "window"   # the search graph's last input: the score map's window, (1, 1, grid, grid)
+
+
+def example_window(model: DPTracker) -> torch.Tensor:
+    """The window an export is traced with (its values do not enter the graph)."""
+    return torch.ones(1, 1, model.config.search_grid, model.config.search_grid)
 
 
 def stream_names(model: DPTracker) -> list[str]:
@@ -48,17 +54,16 @@ class TemplateGraph(nn.Module):
 
 
 class SearchGraph(nn.Module):
-    """Template streams + search crop -> score map and the box at the Hann-windowed peak."""
+    """Template streams + search crop + window -> score map and the box at the windowed peak."""
 
     def __init__(self, model: DPTracker):
         super().__init__()
         self.model = model
-        self.register_buffer("window", hann_window(model.config.search_grid))
 
     def forward(self, *inputs: torch.Tensor):
-        *streams, search = inputs
+        *streams, search, window = inputs
         template = TokenStreams(*streams, *(None,) * (3 - len(streams)))
-        return tuple(self.model.track_peak(template, search, self.window,
+        return tuple(self.model.track_peak(template, search, window,
                                            self.model.ce_template_mask(search.shape[0], search.device),
                                            gates=GateExecution.GRAPH))
 
@@ -124,7 +129,8 @@ def export_onnx(model: DPTracker, directory: str | os.PathLike) -> ExportedModel
     names = stream_names(model)
     exported = ExportedModel(directory, ".onnx", tuple(names))
     streams = export_template_graph(model, exported.template_path)
-    export_graph(SearchGraph(model), (*streams, search), exported.search_path, [*names, "search"], OUTPUT_NAMES)
+    export_graph(SearchGraph(model), (*streams, search, example_window(model)), exported.search_path,
+                 [*names, "search", WINDOW], OUTPUT_NAMES)
     exported.write_manifest(variant=config.name, pfi=config.pfi, pip=config.pip, dvp=config.dvp)
     return exported
 

@@ -26,11 +26,14 @@ import torch
 from torch import nn
 
 from ..model import DPTracker, TokenStreams
+from ..model.config import PATCH_SIZE
 from ..model.gates import gate_probability
 from ..model.head import hann_window
 from .graphs import (
     OPENVINO_PRECISIONS,
     OUTPUT_NAMES,
+    WINDOW,
+    example_window,
     export_template_graph,
     read_manifest,
     stream_names,
@@ -91,11 +94,10 @@ class HeadSegment(nn.Module):
     def __init__(self, model: DPTracker):
         super().__init__()
         self.model = model
-        self.register_buffer("window", hann_window(model.config.search_grid))
 
-    def forward(self, x: torch.Tensor):
+    def forward(self, x: torch.Tensor, window: torch.Tensor):
         search_tokens = self.model.backbone.norm(x)[:, -self.model.config.num_search_tokens:]
-        return tuple(self.model.box_head.peak(search_tokens, self.window))
+        return tuple(self.model.box_head.peak(search_tokens, window))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -157,7 +159,8 @@ def export_segments_onnx(model: DPTracker, directory: str | os.PathLike) -> Segm
         names = _sequence_names(model, model.backbone.blocks[index])
         export_graph(BlockSegment(model, index), tuple(tokens[:len(names)]), exported.path(f"block_{index}"),
                      names, [n + NEXT for n in names])
-    export_graph(HeadSegment(model), (tokens[0],), exported.path("head"), [TOKENS], OUTPUT_NAMES)
+    export_graph(HeadSegment(model), (tokens[0], example_window(model)), exported.path("head"), [TOKENS, WINDOW],
+                 OUTPUT_NAMES)
     exported.write_manifest(variant=config.name)
     return exported
 
@@ -174,8 +177,9 @@ class SegmentChain:
         self.blocks = blocks
         self.compiled = compiled
 
-    def __call__(self, template_streams: dict, search: np.ndarray, record=None) -> tuple[dict, list[int]]:
-        """The head's outputs and the gated blocks that ran."""
+    def __call__(self, template_streams: dict, search: np.ndarray, window: np.ndarray,
+                 record=None) -> tuple[dict, list[int]]:
+        """The head's outputs (its peak read through ``window``) and the gated blocks that ran."""
         state = self._step("stem", {**template_streams, "search": search}, record)
         ran, probabilities = [], None
         for position, index in enumerate(self.blocks):
@@ -188,7 +192,7 @@ class SegmentChain:
                 probabilities = None
             elif record is not None:
                 record(name, {k: state[k] for k in self.compiled[name].input_names})
-        return self._step("head", state, record), ran
+        return self._step("head", {**state, WINDOW: window}, record), ran
 
     def _step(self, name: str, feeds: dict, record) -> dict:
         segment = self.compiled[name]
@@ -270,7 +274,8 @@ def _quantized(exported: SegmentedExport, models: dict, calibration) -> dict:
     template, chain = compile_segments(ov.Core(), exported, {}, models)
     recorded: dict[str, list[dict]] = {name: [] for name in exported.segments}
     for template_crop, search_crop in calibration:
-        chain(template({"template": template_crop}), search_crop,
+        window = hann_window(search_crop.shape[-1] // PATCH_SIZE).numpy()   # the official window
+        chain(template({"template": template_crop}), search_crop, window,
               record=lambda name, inputs: recorded[name].append(dict(inputs)))
     nncf.set_log_level(40)
     return {name: nncf.quantize(model, nncf.Dataset(recorded[name]), subset_size=len(recorded[name]),

@@ -44,11 +44,18 @@ def box_at_peak(score_map: torch.Tensor, size_map: torch.Tensor, offset_map: tor
                       (index_y.to(offset.dtype) + offset[:, 1:]) / feat_size, size], dim=1)
 
 
-def hann_window(size: int) -> torch.Tensor:
+def hann_window(size: int, influence: float = 1.0) -> torch.Tensor:
     """The official tracker's centred 2-D cosine window on the score map, (1, 1, size, size):
-    w[k] = 0.5*(1 - cos(2*pi*k/(size+1))), k = 1..size."""
+    w[k] = 0.5*(1 - cos(2*pi*k/(size+1))), k = 1..size.
+
+    ``influence`` below 1 blends it with a flat window, (1 - influence) + influence * w, so that the
+    peak's distance from the crop's centre counts for less (0: not at all); 1 is the official window.
+    """
+    if not 0.0 <= influence <= 1.0:
+        raise ValueError(f"window influence must be in [0, 1], got {influence}")
     taps = 0.5 * (1 - torch.cos((2 * math.pi / (size + 1)) * torch.arange(1, size + 1).float()))
-    return taps.reshape(1, 1, -1, 1) * taps.reshape(1, 1, 1, -1)
+    window = taps.reshape(1, 1, -1, 1) * taps.reshape(1, 1, 1, -1)
+    return window if influence == 1.0 else (1.0 - influence) + influence * window
 
 
 class HeadPeak(NamedTuple):

@@ -2,9 +2,9 @@
 
 A backend turns the normalised template crop into whatever it keeps for the
 track (``encode_template``) and, per frame, the normalised search crop into the
-score map and the box at the peak of the Hann-windowed score map (``predict``).
-Mapping that box back to the
-image stays in the tracker, so every backend shares it exactly.
+score map and the box at the peak of the score map times the tracker's window
+(``predict``). Mapping that box back to the image stays in the tracker, so every
+backend shares it exactly.
 """
 from __future__ import annotations
 
@@ -18,7 +18,6 @@ from ..environment import import_onnxruntime
 from ..export.graphs import OPENVINO_PRECISIONS
 from ..model import DPTracker
 from ..model.head import HeadPeak
-from .postprocess import hann_window
 
 PRECISIONS = {"fp32": None, "fp16": torch.float16, "bf16": torch.bfloat16}
 
@@ -31,7 +30,8 @@ class InferenceBackend(Protocol):
 
     def encode_template(self, template: torch.Tensor) -> object: ...
 
-    def predict(self, template: object, search: torch.Tensor, ce_template_mask: torch.Tensor | None) -> HeadPeak: ...
+    def predict(self, template: object, search: torch.Tensor, ce_template_mask: torch.Tensor | None,
+                window: torch.Tensor) -> HeadPeak: ...
 
 
 class TorchBackend:
@@ -54,7 +54,6 @@ class TorchBackend:
             model = copy.deepcopy(model).to(self.dtype)
         self.model = model.eval().to(device)
         self.device = torch.device(device)
-        self.window = hann_window(model.config.search_grid).to(self.device, self.dtype)
         self.precision = precision
 
     def ce_template_mask(self):
@@ -64,10 +63,11 @@ class TorchBackend:
         with torch.inference_mode():
             return self.model.encode_template(template.to(self.device, self.dtype))
 
-    def predict(self, template, search, ce_template_mask):
+    def predict(self, template, search, ce_template_mask, window):
         with torch.inference_mode():
             mask = ce_template_mask.to(self.device) if ce_template_mask is not None else None
-            out = self.model.track_peak(template, search.to(self.device, self.dtype), self.window, mask)
+            out = self.model.track_peak(template, search.to(self.device, self.dtype),
+                                        window.to(self.device, self.dtype), mask)
         return HeadPeak(*(t.float().cpu() for t in out))
 
 
@@ -91,8 +91,8 @@ class GraphBackend:
     def encode_template(self, template: torch.Tensor):
         return self._run_template(template.numpy())
 
-    def predict(self, template, search, ce_template_mask):
-        outputs = self._run_search([*template, search.numpy()])
+    def predict(self, template, search, ce_template_mask, window):
+        outputs = self._run_search([*template, search.numpy(), window.numpy()])
         return HeadPeak(*(torch.from_numpy(np.asarray(o, dtype=np.float32)) for o in outputs))
 
 
@@ -174,7 +174,7 @@ class OpenVinoSegmentedBackend(GraphBackend):
     def encode_template(self, template: torch.Tensor):
         return self._template({"template": template.numpy()})
 
-    def predict(self, template, search, ce_template_mask):
-        outputs, _ = self._chain(template, search.numpy())
+    def predict(self, template, search, ce_template_mask, window):
+        outputs, _ = self._chain(template, search.numpy(), window.numpy())
         return HeadPeak(*(torch.from_numpy(np.asarray(outputs[name], dtype=np.float32))
                           for name in ("score_map", "box")))

@@ -40,6 +40,11 @@ class DataConfig:
     # ("jpeg", quality 92 as the UAVDark135 writer) or raw arrays ("raw"); "none" reads on demand.
     prerender: str = "none"
     prerender_workers: int = 0      # processes that prerender (forked; 0 or 1: this one)
+    # The search crop's box jitter (OSTrack: centre 3, scale 0.25, log-normal). A larger scale jitter
+    # puts the target at more sizes in the crop, so the size head has to measure it rather than
+    # repeat the crop's prior (docs/model-card.md, the size study).
+    search_center_jitter: float = 3.0
+    search_scale_jitter: float = 0.25
 
 
 @dataclass

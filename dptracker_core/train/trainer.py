@@ -36,6 +36,7 @@ states of torch/numpy/python of every rank, and the position in the epoch.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 import multiprocessing
 import os
@@ -53,7 +54,7 @@ import torch.distributed as dist
 from torch import nn
 
 from ..data.datasets import SequenceInfo, TrackingDataset
-from ..data.pairs import SamplingConfig, TrackingPairDataset, worker_seed
+from ..data.pairs import ProcessingConfig, SamplingConfig, TrackingPairDataset, worker_seed
 from ..data.registry import build_dataset
 from ..model import build_model, load_checkpoint, save_checkpoint
 from ..model.checkpoint import read_checkpoint
@@ -223,7 +224,15 @@ def build_pair_dataset(config: Config, log=None) -> TrackingPairDataset:
     sampling = SamplingConfig(samples_per_epoch=config.data.samples_per_epoch, max_gap=config.data.max_gap,
                               min_sequence_length=config.data.min_sequence_length,
                               min_visible_frames=config.data.min_visible_frames)
-    return TrackingPairDataset(datasets, weights, sampling=sampling, seed=config.seed)
+    return TrackingPairDataset(datasets, weights, sampling=sampling, processing=pair_processing(config),
+                               seed=config.seed)
+
+
+def pair_processing(config: Config) -> ProcessingConfig:
+    """OSTrack's pair processing with the configured search-crop jitter."""
+    search = dataclasses.replace(ProcessingConfig().search, center_jitter=config.data.search_center_jitter,
+                                 scale_jitter=config.data.search_scale_jitter)
+    return ProcessingConfig(search=search)
 
 
 class RankBatchSampler(torch.utils.data.Sampler):

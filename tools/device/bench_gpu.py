@@ -98,17 +98,18 @@ class CudaGraphBackend(TorchBackend):
                         target.copy_(source)
         return self.static_template
 
-    def predict(self, template, search, ce_template_mask):
+    def predict(self, template, search, ce_template_mask, window):
         with torch.inference_mode():
             search = search.to(self.device, self.dtype)
             if self.graph is None:
-                self._capture(search, ce_template_mask)
+                self._capture(search, ce_template_mask, window)
             self.static_search.copy_(search)
             self.graph.replay()
             return HeadPeak(*(t.float().cpu() for t in self.static_out))
 
-    def _capture(self, search, ce_template_mask):
+    def _capture(self, search, ce_template_mask, window):
         self.static_search = search.clone()
+        self.window = window.to(self.device, self.dtype)   # the tracker's, the same every frame
         mask = ce_template_mask.to(self.device) if ce_template_mask is not None else None
         step = lambda: self.model.track_peak(self.static_template, self.static_search, self.window, mask)
         side = torch.cuda.Stream()
@@ -157,9 +158,9 @@ class TimedBackend:
     def encode_template(self, template):
         return self.backend.encode_template(template)
 
-    def predict(self, template, search, ce_template_mask):
+    def predict(self, template, search, ce_template_mask, window):
         start = time.perf_counter()
-        peak = self.backend.predict(template, search, ce_template_mask)
+        peak = self.backend.predict(template, search, ce_template_mask, window)
         self.times_ms.append((time.perf_counter() - start) * 1000)
         return peak
 
