@@ -189,6 +189,9 @@ def main(argv=None) -> int:
                              "for choosing tracker settings, never for reporting")
     parser.add_argument("--tracker", nargs="*", default=(), metavar="FIELD=VALUE",
                         help="TrackerConfig fields over the checkpoint's stored settings, e.g. size_update_rate=0.5")
+    parser.add_argument("--size-study", action="store_true",
+                        help="also measure how far each checkpoint's box size follows the search crop "
+                             "(dptracker_core.eval.size_study; size_update_rate 1)")
     parser.add_argument("--gate", nargs="*", default=(), metavar="BACKEND:PRECISION",
                         help="also run the first checkpoint on these reduced-precision paths and on torch fp32, "
                              "and write <checkpoint>.gate.json (what backend auto reads)")
@@ -204,6 +207,7 @@ def main(argv=None) -> int:
     from dptracker_core.eval.datasets import read_benchmark
     from dptracker_core.eval.report import markdown_table, write_report
     from dptracker_core.eval.runner import CheckpointTrackerFactory, run_benchmark
+    from dptracker_core.eval.size_study import size_study_table, study_sizes
 
     settings = tuple((key, yaml.safe_load(value)) for key, value in (item.split("=", 1) for item in args.tracker))
     roots = write_sets(args.work, args.image_root, args.frames, args.validation)
@@ -228,6 +232,11 @@ def main(argv=None) -> int:
             for path in args.gate:
                 deviations.setdefault(path, {})[set_name] = mean_box_deviation(
                     results / gate_folder(path), results / gate_folder("torch:fp32"), sequences)
+        if args.size_study:
+            for name, checkpoint in models.items():
+                study = CheckpointTrackerFactory(checkpoint, "t", tracker_settings=(*settings, ("size_update_rate", 1.0)))
+                summary.append(size_study_table(f"{set_name} {name}", study_sizes(study(), sequences)))
+                print(summary[-1])
         for kind in args.baselines:
             folders.append(results / {"csrt": "CSRT", "kcf": "KCF", "static": "StaticBox"}[kind])
             run_benchmark(sequences, BaselineFactory(kind), folders[-1], args.workers, description=f"{set_name} {kind}")
