@@ -75,7 +75,7 @@ def test_the_window_is_a_graph_input(exported, backend, reference_frames, refere
         centre = ours.box[0, :2].numpy() * 16   # the box's centre lies in (or next to) the chosen cell
         assert abs(centre[0] - cell[1] - 0.5) < 1.5 and abs(centre[1] - cell[0] - 0.5) < 1.5
     frames = reference_frames if variant == "t" else reference_frames[:6]
-    soft = TrackerConfig(window_influence=0.0)
+    soft = TrackerConfig(window_power=0.0)
     expected = run_sequence(Tracker(model, config=soft), frames, reference_init_box)
     assert np.abs(expected - run_sequence(Tracker(model), frames, reference_init_box)).max() > 1.0
     np.testing.assert_allclose(run_sequence(Tracker(backend=graph, config=soft), frames, reference_init_box),

@@ -214,22 +214,22 @@ def test_scale_penalty_and_score_take_less_of_the_networks_size_change(reference
         TrackerConfig(scale_penalty=-0.1)
 
 
-def test_window_influence_blends_the_hann_window_with_a_flat_one(reference_frames, reference_init_box):
+def test_window_power_sharpens_or_flattens_the_hann_window(reference_frames, reference_init_box):
     from dptracker_core.tracker.postprocess import hann_window
 
     hann = hann_window(16)
     assert torch.equal(hann_window(16, 1.0), hann)
     assert torch.equal(hann_window(16, 0.0), torch.ones_like(hann))
-    torch.testing.assert_close(hann_window(16, 0.25), 0.75 + 0.25 * hann)
-    assert float(hann_window(16, 0.25).min()) > float(hann.min())   # the edges count for more
-    for influence in (-0.1, 1.5):
-        with pytest.raises(ValueError, match="window_influence"):
-            TrackerConfig(window_influence=influence)
+    torch.testing.assert_close(hann_window(16, 2.0), hann * hann)
+    assert float(hann_window(16, 2.0).min()) < float(hann.min()) < float(hann_window(16, 0.5).min())
+    assert float(hann_window(16, 2.0).max()) == pytest.approx(float(hann.max()) ** 2)
+    with pytest.raises(ValueError, match="window_power"):
+        TrackerConfig(window_power=-0.5)
     # The window picks the peak: the tracker's response is its window times the network's score map.
-    tracker = Tracker(reference_model("t"), config=TrackerConfig(window_influence=0.5))
+    tracker = Tracker(reference_model("t"), config=TrackerConfig(window_power=2.0))
     tracker.initialize(reference_frames[0], reference_init_box)
     score = tracker.track(reference_frames[1]).score
-    torch.testing.assert_close(tracker.window, hann_window(16, 0.5))
+    torch.testing.assert_close(tracker.window, hann_window(16, 2.0))
     assert 0.0 < score <= 1.0
 
 

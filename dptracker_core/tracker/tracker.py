@@ -73,17 +73,17 @@ class TrackerConfig:
     # score, so that a doubtful frame keeps the size it had.
     scale_penalty: float = 0.0
     size_rate_by_score: bool = False
-    # 1 = the official Hann window on the score map. Below 1 it is blended with a flat one
-    # (``postprocess.hann_window``), so a peak far from the last position is penalised less.
-    window_influence: float = 1.0
+    # 1 = the official Hann window on the score map. The window is raised to this power
+    # (``postprocess.hann_window``): above 1 a peak far from the last position is penalised more.
+    window_power: float = 1.0
 
     def __post_init__(self):
         if not 0.0 < self.size_update_rate <= 1.0:
             raise ValueError(f"size_update_rate must be in (0, 1], got {self.size_update_rate}")
         if self.scale_penalty < 0.0:
             raise ValueError(f"scale_penalty must be >= 0, got {self.scale_penalty}")
-        if not 0.0 <= self.window_influence <= 1.0:
-            raise ValueError(f"window_influence must be in [0, 1], got {self.window_influence}")
+        if self.window_power < 0.0:
+            raise ValueError(f"window_power must be >= 0, got {self.window_power}")
 
 
 # The checkpoint entry with the tracker settings its weights were validated with ({field: value}).
@@ -201,7 +201,7 @@ class Tracker:
         self.backend = backend or TorchBackend(model)
         self.config = config
         self.color = _check_color(color)
-        self.window = hann_window(config.search_size // PATCH_SIZE, config.window_influence)
+        self.window = hann_window(config.search_size // PATCH_SIZE, config.window_power)
         self.path = InferencePath(self.backend.name, self.backend.precision, "as constructed")
         self._template = None
         self._template_input = None   # the normalised template crop, for a backend adopted mid-track
