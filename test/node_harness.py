@@ -20,6 +20,21 @@ NODE_EXECUTABLE = Path(sys.prefix) / "bin" / "dptracker-node"
 FRAME_SIZE = (480, 640)
 
 
+def run_process_group(command, timeout: float) -> subprocess.CompletedProcess:
+    """``subprocess.run`` (text, output captured) in a session of its own: on timeout the whole group is
+    killed, so that a demo's node does not outlive its test and answer the next test's calls to a node
+    of the same name."""
+    with subprocess.Popen([str(c) for c in command], start_new_session=True, stdout=subprocess.PIPE,
+                          stderr=subprocess.PIPE, text=True) as process:
+        try:
+            stdout, stderr = process.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.communicate()
+            raise
+    return subprocess.CompletedProcess(process.args, process.returncode, stdout, stderr)
+
+
 def moving_block_frame(index: int, height: int = FRAME_SIZE[0], width: int = FRAME_SIZE[1]) -> np.ndarray:
     """A dark noisy bgr frame with a bright textured block moving right by 4 px per frame."""
     rng = np.random.default_rng(index)

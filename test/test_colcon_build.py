@@ -86,7 +86,12 @@ def test_colcon_build_both_packages(tmp_path, venv_prefix):
     finally:
         peer.close()
         process.send_signal(signal.SIGINT)
-        returncode = process.wait(30)
+        try:
+            returncode = process.wait(30)
+        except subprocess.TimeoutExpired:   # not left running to answer later tests under the same name
+            process.kill()
+            process.wait()
+            pytest.fail(f'the installed node ignored SIGINT for 30 s:\n{node.output()}')
     assert returncode == 0, node.output()
     loaded = next(line for line in node.output().splitlines() if 'loaded ' in line)
     assert str(ros) in loaded, loaded   # the model of the install, loaded by the installed code

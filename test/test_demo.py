@@ -1,6 +1,5 @@
 """The demo path (node + player + bag + report) on a short clip, against the tracker run directly."""
 import json
-import subprocess
 
 import numpy as np
 import pytest
@@ -11,14 +10,13 @@ from dptracker_core.tracker import Tracker, TrackerConfig
 from dptracker_ros.bag_report import read_bag
 from dptracker_ros.demo import read_clip
 
-from node_harness import noise_lines
+from node_harness import noise_lines, run_process_group
 
 pytestmark = pytest.mark.ros
 
 
 def run_demo(venv_python, *args, timeout=240):
-    return subprocess.run([str(venv_python.with_name("dptracker-demo")), *map(str, args)], check=False,
-                          capture_output=True, text=True, timeout=timeout)
+    return run_process_group([venv_python.with_name("dptracker-demo"), *args], timeout)
 
 
 @pytest.mark.slow

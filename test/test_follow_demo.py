@@ -3,7 +3,6 @@ model tracks, examples/follow_target.py turns the camera, and the target stays n
 the still camera lets it drift away)."""
 import json
 import math
-import subprocess
 
 import numpy as np
 import pytest
@@ -11,7 +10,7 @@ from rosbags.rosbag2 import Reader
 
 from dptracker_core.synthetic import NightSequenceConfig, generate_sequence
 
-from node_harness import noise_lines
+from node_harness import noise_lines, run_process_group
 
 
 def bearing_deg(sequence, box):
@@ -41,9 +40,8 @@ def test_gimbal_view_turns_the_camera_and_leaves_the_flight_as_it_was():
 def test_closed_loop_keeps_the_target_centred_where_open_loop_does_not(venv_python, tmp_path):
     out = tmp_path / "follow"
     # A short flight (the same seed as the demo) on the torch path, at a rate a busy two-core machine keeps up with.
-    result = subprocess.run([str(venv_python.with_name("dptracker-demo")), "--follow", "--frames", "60", "--rate", "5",
-                             "--backend", "torch", "--out", str(out)], check=False, capture_output=True, text=True,
-                            timeout=300)
+    result = run_process_group([venv_python.with_name("dptracker-demo"), "--follow", "--frames", "60", "--rate", "5",
+                                "--backend", "torch", "--out", out], timeout=300)
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
     assert "=== DPTracker follow demo summary ===" in result.stdout
     assert noise_lines(result.stdout + result.stderr) == []
