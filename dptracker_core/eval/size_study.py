@@ -17,6 +17,7 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
+from ..geometry import cle
 from ..images import read_rgb
 
 
@@ -41,8 +42,7 @@ def study_sizes(tracker, sequences: Iterable, factors: Sequence[float] = (0.7, 1
     errors: dict[float, list] = {factor: [] for factor in factors}
     for sequence in sequences:
         truth = np.asarray(sequence.ground_truth, dtype=np.float64)
-        frames = {0: read_rgb(sequence.frame_paths[0])}
-        tracker.initialize(frames[0], truth[0])
+        tracker.initialize(read_rgb(sequence.frame_paths[0]), truth[0])
         for index in range(1, len(sequence.frame_paths), step):
             if not (np.isfinite(truth[index - 1 : index + 1]).all() and (truth[index - 1 : index + 1, 2:] > 0).all()):
                 continue
@@ -51,8 +51,7 @@ def study_sizes(tracker, sequences: Iterable, factors: Sequence[float] = (0.7, 1
                 tracker.state = _scaled(truth[index - 1], factor)
                 box = np.asarray(tracker.track(image).box, dtype=np.float64)
                 ratios[factor].append(np.log(box[2:] / truth[index, 2:]).mean())
-                offset = box[:2] + box[2:] / 2 - truth[index, :2] - truth[index, 2:] / 2
-                errors[factor].append(np.hypot(*offset) / np.sqrt(truth[index, 2:].prod()))
+                errors[factor].append(cle(box, truth[index])[0] / np.sqrt(truth[index, 2:].prod()))
     return [SizeStudyRow(factor, len(ratios[factor]), float(np.median(ratios[factor])), float(np.median(errors[factor])))
             for factor in factors if ratios[factor]]
 
