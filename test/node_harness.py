@@ -143,16 +143,21 @@ class RosPeer:
         self.tracks.append(msg)
         self.track_received_at.append(time.monotonic())
 
-    def spin_until(self, predicate, timeout: float, what: str, node: NodeProcess | None = None):
+    def spin_until(self, predicate, timeout: float, what: str, node: NodeProcess | None = None,
+                   fail: bool = True) -> bool:
+        """Spin until ``predicate()`` holds; after ``timeout`` s fail the test, or return False."""
         deadline = time.monotonic() + timeout
         while not predicate():
             if node is not None and not node.running():
                 pytest.fail(f"dptracker-node exited ({node.process.returncode}) while waiting for {what}:\n"
                             f"{node.output()}")
             if time.monotonic() > deadline:
+                if not fail:
+                    return False
                 pytest.fail(f"timed out after {timeout} s waiting for {what}"
                             + (f"; node output:\n{node.output()}" if node else ""))
             self.executor.spin_once(timeout_sec=0.02)
+        return True
 
     def wait_ready(self, node: NodeProcess, compressed: bool = False, timeout: float = 90.0) -> None:
         def ready():
@@ -187,10 +192,16 @@ class RosPeer:
         self.spin_until(arrived, timeout, f"the Track of frame {msg.header.stamp}", node)
         return match[0]
 
-    def call(self, client, request, node: NodeProcess | None = None, timeout: float = 30.0):
-        future = client.call_async(request)
-        self.spin_until(future.done, timeout, f"a response of {client.srv_name}", node)
-        return future.result()
+    def call(self, client, request, node: NodeProcess | None = None, timeout: float = 30.0, attempts: int = 1):
+        """The service's response. With ``attempts`` > 1 (idempotent requests only) the request is sent
+        again when no response came in timeout / attempts: a server that has not yet discovered the
+        client's response reader drops the response ("failed to send response (timeout)")."""
+        for attempt in range(1, attempts + 1):
+            future = client.call_async(request)
+            if self.spin_until(future.done, timeout / attempts, f"a response of {client.srv_name}", node,
+                               fail=attempt == attempts):
+                return future.result()
+            client.remove_pending_request(future)
 
     def initialize(self, header, box, node: NodeProcess | None = None):
         request = self.InitTrack.Request(header=header)
@@ -236,7 +247,7 @@ class Lifecycle:
     def state(self, node: NodeProcess) -> str:
         from lifecycle_msgs.srv import GetState
 
-        return self.peer.call(self.get_client, GetState.Request(), node).current_state.label
+        return self.peer.call(self.get_client, GetState.Request(), node, attempts=3).current_state.label
 
     def change(self, transition: str, node: NodeProcess) -> bool:
         from lifecycle_msgs.msg import Transition

@@ -44,3 +44,22 @@ def test_a_bf16_gate_is_refused_on_a_cpu_without_native_bf16(tool, tmp_path, cap
         tool.main(["--gate", "openvino:bf16", "--work", str(tmp_path)])
     assert exit_info.value.code == 2 and "native bf16" in capsys.readouterr().err
     assert not any(tmp_path.iterdir())
+
+
+def test_source_held_out_validation_photographs_are_in_no_training_config(tool):
+    import yaml
+
+    packages = {pattern.split("/")[0] for pattern in tool.VALIDATION_BACKGROUNDS}
+    assert packages and not packages & {pattern.split("/")[0] for pattern in tool.HELD_OUT_BACKGROUNDS}
+    for config in (pathlib.Path(tool.REPO) / "config").glob("train*.yaml"):
+        for dataset in yaml.safe_load(config.read_text())["data"]["datasets"]:
+            used = {pattern.split("/")[0] for pattern in dataset.get("options", {}).get("backgrounds", ())}
+            assert not used & packages, f"{config.name} trains on validation photographs {used & packages}"
+    assert set(tool.VALIDATION_SETS) >= {"ValPhotoDay", "ValPhotoNight"}
+
+
+def test_unknown_set_name_is_refused_before_anything_is_written(tool, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        tool.main(["--validation", "--sets", "RealDay", "--work", str(tmp_path / "work")])
+    assert exit_info.value.code == 2
+    assert "no set RealDay" in capsys.readouterr().err and not (tmp_path / "work").exists()

@@ -23,6 +23,7 @@ from dptracker_core.train.trainer import (
     RankBatchSampler,
     Trainer,
     configure_trainable,
+    export_inference_weights,
     set_train_mode,
     trainable_names,
 )
@@ -259,7 +260,7 @@ def test_time_box_checkpoints_mid_epoch_and_resumes(tmp_path):
 
 def test_config_files_load_and_reject_typos(tmp_path):
     for name in ("train_b.yaml", "train_t.yaml", "train_synthetic.yaml", "train_bundled.yaml", "train_distractor.yaml",
-                 "train_scale.yaml"):
+                 "train_scale.yaml", "train_long.yaml"):
         config = load_config(REPO / "config" / name)
         assert config.data.datasets
     # The distractor-aware scene options are SceneConfig fields (RealSceneDataset builds it from them).
@@ -290,3 +291,29 @@ def test_missing_dataset_root_is_a_clear_error(tmp_path, capsys):
     assert str(tmp_path / "absent") in capsys.readouterr().err
     assert main(["--config", str(REPO / "config" / "train_t.yaml"), f"model.pretrained={tmp_path / 'none.pth'}"]) == 2
     assert "none.pth" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- inference files
+
+def test_inference_file_of_several_checkpoints_holds_their_mean_weights(tmp_path):
+    from dptracker_core.model import load_checkpoint, save_checkpoint
+
+    nets = [build_model("t"), build_model("t")]
+    with torch.no_grad():
+        for value, net in zip((1.0, 3.0), nets, strict=True):
+            for parameter in net.parameters():
+                parameter.fill_(value)
+    paths = [tmp_path / "ep1.pth.tar", tmp_path / "ep2.pth.tar"]
+    for epoch, (net, path) in enumerate(zip(nets, paths, strict=True), 1):
+        save_checkpoint(path, net, epoch=epoch)
+    meta = export_inference_weights(paths, tmp_path / "mean.pth", dtype=torch.float32, tracker={"size_update_rate": 0.1})
+    assert meta["epoch"] == 2 and meta["averaged_from"] == ["ep1.pth.tar", "ep2.pth.tar"]
+    mean = build_model("t", mine=False)
+    load_checkpoint(mean, tmp_path / "mean.pth")
+    assert all(torch.equal(p, torch.full_like(p, 2.0)) for p in mean.parameters())
+    # One checkpoint: its own weights, no averaging recorded.
+    assert "averaged_from" not in export_inference_weights(paths[1], tmp_path / "one.pth", dtype=torch.float32)
+    load_checkpoint(mean, tmp_path / "one.pth")
+    assert all(torch.equal(p, torch.full_like(p, 3.0)) for p in mean.parameters())
+    with pytest.raises(ValueError, match="no checkpoint"):
+        export_inference_weights([], tmp_path / "none.pth")

@@ -35,6 +35,15 @@ REAL_SEEDS = range(500000, 500016)        # training draws seeds 0 .. 199999
 DISTRACTOR_SEEDS = range(700000, 700008)
 VALIDATION_SEEDS = range(600000, 600016)  # on the training sources: for choosing tracker settings
 DEFORM_SEEDS = range(610000, 610016)      # the same, every target a cut-out that deforms
+# Photographs that neither training nor the held-out sets use: validation held out by source, so that
+# a model which fits the training photographs better does not score better for that alone.
+VALIDATION_BACKGROUNDS = ("lomiri-wallpapers-16.04/usr/share/backgrounds/*",
+                          "lomiri-wallpapers-20.04/usr/share/backgrounds/*")
+PHOTO_SEEDS = range(620000, 620016)
+# Each run's sets and their sizes in sequences.
+HELD_OUT_SETS = {"RealDay": len(REAL_SEEDS), "RealNight": len(REAL_SEEDS), "Distractor": len(DISTRACTOR_SEEDS)}
+VALIDATION_SETS = {"ValDay": len(VALIDATION_SEEDS), "ValNight": len(VALIDATION_SEEDS), "ValDeform": len(DEFORM_SEEDS),
+                   "ValPhotoDay": len(PHOTO_SEEDS), "ValPhotoNight": len(PHOTO_SEEDS)}
 DEFORM_AMPLITUDE = 0.35
 
 
@@ -92,18 +101,19 @@ def distractor_sequences(num_frames: int):
 
 
 def write_sets(work: Path, image_root: Path, num_frames: int, validation: bool = False) -> dict[str, Path]:
-    """The held-out sets, or with ``validation`` the sets that tracker settings are chosen on:
-    training sources under seeds that training never draws, by day and darkened, and by day with
-    deforming cut-outs (ValDeform; no Distractor set: its generator stays unseen)."""
+    """The held-out sets, or with ``validation`` the sets that settings and weights are chosen on:
+    training sources under seeds that training never draws, by day and darkened (ValDay, ValNight),
+    by day with deforming cut-outs (ValDeform), and the training cut-outs over photographs held out by
+    source, whose photo-region targets are unseen as well, by day and darkened (ValPhotoDay,
+    ValPhotoNight). No Distractor set: its generator stays unseen."""
     from dptracker_core.synthetic import write_uavdark_layout
+    expected = VALIDATION_SETS if validation else HELD_OUT_SETS
     if validation:
         day, night = "ValDay", "ValNight"
         real = real_sequences(image_root, num_frames, *training_sources(), VALIDATION_SEEDS)
-        expected = {day: len(VALIDATION_SEEDS), night: len(VALIDATION_SEEDS), "ValDeform": len(DEFORM_SEEDS)}
     else:
         day, night = "RealDay", "RealNight"
         real = real_sequences(image_root, num_frames, HELD_OUT_BACKGROUNDS, HELD_OUT_OBJECTS, REAL_SEEDS)
-        expected = {day: len(REAL_SEEDS), night: len(REAL_SEEDS), "Distractor": len(DISTRACTOR_SEEDS)}
     roots = {name: work / name for name in expected}
     if all(len(list((roots[k] / "anno").glob("*.txt"))) == n for k, n in expected.items()):
         return roots
@@ -114,6 +124,10 @@ def write_sets(work: Path, image_root: Path, num_frames: int, validation: bool =
         deforming = real_sequences(image_root, num_frames, *training_sources(), DEFORM_SEEDS,
                                    paste_probability=1.0, deform_amplitude=DEFORM_AMPLITUDE)
         write_uavdark_layout(roots["ValDeform"], (sequence for _, sequence in deforming))
+        _, objects = training_sources()
+        for seed, day_sequence in real_sequences(image_root, num_frames, VALIDATION_BACKGROUNDS, objects, PHOTO_SEEDS):
+            write_uavdark_layout(roots["ValPhotoDay"], [day_sequence])
+            write_uavdark_layout(roots["ValPhotoNight"], [darkened(day_sequence, seed)])
     else:
         write_uavdark_layout(roots["Distractor"], distractor_sequences(num_frames))
     return roots
@@ -185,8 +199,11 @@ def main(argv=None) -> int:
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--baselines", nargs="*", choices=("csrt", "kcf", "static"), default=("csrt", "kcf", "static"))
     parser.add_argument("--validation", action="store_true",
-                        help="run the validation sets (training sources, unseen seeds) instead of the held-out ones: "
+                        help="run the validation sets (training sources under unseen seeds, and training cut-outs over "
+                             "photographs held out by source) instead of the held-out ones: "
                              "for choosing tracker settings, never for reporting")
+    parser.add_argument("--sets", nargs="+", metavar="SET",
+                        help="run only these of the sets (e.g. ValPhotoDay ValPhotoNight); all of them are written")
     parser.add_argument("--tracker", nargs="*", default=(), metavar="FIELD=VALUE",
                         help="TrackerConfig fields over the checkpoint's stored settings, e.g. size_update_rate=0.5")
     parser.add_argument("--size-study", action="store_true",
@@ -210,7 +227,12 @@ def main(argv=None) -> int:
     from dptracker_core.eval.size_study import size_study_table, study_sizes
 
     settings = tuple((key, yaml.safe_load(value)) for key, value in (item.split("=", 1) for item in args.tracker))
+    sets = VALIDATION_SETS if args.validation else HELD_OUT_SETS
+    if unknown := sorted(set(args.sets or ()) - set(sets)):
+        parser.error(f"--sets: no set {', '.join(unknown)} in this run; it has {', '.join(sets)}")
     roots = write_sets(args.work, args.image_root, args.frames, args.validation)
+    if args.sets:
+        roots = {name: root for name, root in roots.items() if name in args.sets}
     models = dict(item.split("=", 1) if "=" in item else (Path(item).stem, item) for item in args.checkpoint)
     summary, set_metrics, deviations = [], {}, {}
     for set_name, root in roots.items():

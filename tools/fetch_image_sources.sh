@@ -4,11 +4,12 @@
 #   tools/fetch_image_sources.sh [DIR]      (default: ~/.cache/dptracker/image_sources)
 # Training: plasma-workspace-wallpapers, gnome-backgrounds, lomiri-wallpapers, ukui-wallpapers
 # (backgrounds) and tuxpaint-stamps-default (cut-outs, all categories but vehicles and people).
+# Validation only (choosing settings and weights): lomiri-wallpapers-16.04 and -20.04 (photographs).
 # Held out for evaluation only: mate-backgrounds (photographs) and tuxpaint's vehicles and people.
 set -euo pipefail
 DIR=${1:-${XDG_CACHE_HOME:-$HOME/.cache}/dptracker/image_sources}
 PACKAGES=(plasma-workspace-wallpapers gnome-backgrounds lomiri-wallpapers ukui-wallpapers
-          tuxpaint-stamps-default mate-backgrounds)
+          tuxpaint-stamps-default mate-backgrounds lomiri-wallpapers-16.04 lomiri-wallpapers-20.04)
 mkdir -p "$DIR/debs"
 cd "$DIR/debs"
 for package in "${PACKAGES[@]}"; do

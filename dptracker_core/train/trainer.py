@@ -641,16 +641,26 @@ class Trainer:
             dist.destroy_process_group()
 
 
-def export_inference_weights(checkpoint: str | os.PathLike, output: str | os.PathLike, variant: str = "t",
+def export_inference_weights(checkpoint: str | os.PathLike | list, output: str | os.PathLike, variant: str = "t",
                              dtype: torch.dtype = torch.float16, tracker: dict | None = None) -> dict:
     """A training checkpoint -> an inference file: {'net': state dict without the MINE network, in
     `dtype`}, loadable with load_checkpoint(build_model(variant, mine=False), output). ``tracker``:
-    TrackerConfig fields the weights were validated with, stored for ``Tracker.from_checkpoint``."""
-    state = read_checkpoint(checkpoint)
+    TrackerConfig fields the weights were validated with, stored for ``Tracker.from_checkpoint``.
+    A list of checkpoints (say the last epochs of one run) gives their averaged weights, stochastic
+    weight averaging's equal-weight mean; the metadata is the last one's, with ``averaged_from``."""
+    checkpoints = [checkpoint] if isinstance(checkpoint, (str, os.PathLike)) else list(checkpoint)
+    if not checkpoints:
+        raise ValueError("export_inference_weights: no checkpoint given")
     net = build_model(variant, mine=False)
-    load_checkpoint(net, checkpoint)   # strict: drops global_stat_x.*, checks every other key
-    weights = {k: (v.to(dtype) if v.is_floating_point() else v) for k, v in net.state_dict().items()}
+    average = torch.optim.swa_utils.AveragedModel(net, use_buffers=True)
+    for path in checkpoints:
+        load_checkpoint(net, path)   # strict: drops global_stat_x.*, checks every other key
+        average.update_parameters(net)
+    weights = {k: (v.to(dtype) if v.is_floating_point() else v) for k, v in average.module.state_dict().items()}
+    state = read_checkpoint(checkpoints[-1])
     meta = {k: state[k] for k in ("epoch", "iteration", "global_step", "net_type", "mode") if k in state}
+    if len(checkpoints) > 1:
+        meta["averaged_from"] = [Path(path).name for path in checkpoints]
     if tracker:
         meta[TRACKER_SETTINGS_KEY] = dict(tracker)
     holder = nn.Module()
