@@ -177,7 +177,8 @@ def test_image_folder_holds_only_training_media_in_the_library_sizes(images):
 
 @pytest.mark.parametrize("relative", ["mate-backgrounds/usr/share/backgrounds/mate/nature/a.jpg",
                                       "tuxpaint-stamps-default/usr/share/tuxpaint/stamps/people/a.png",
-                                      "opencv-doc/usr/share/doc/opencv-doc/lena.jpg"])
+                                      "opencv-doc/usr/share/doc/opencv-doc/lena.jpg",
+                                      "lomiri-wallpapers-16.04/usr/share/backgrounds/a.jpg"])
 def test_held_out_media_are_refused(relative):
     with pytest.raises(prepare_images.PrepareError, match="held-out"):
         prepare_images.check_training_source(Path(relative))

@@ -1,6 +1,7 @@
 """Real-photograph scene sequences (training data), the low-light pipeline, and the evaluation-only
 distractor generator."""
 import dataclasses
+import shutil
 import subprocess
 import sys
 
@@ -187,3 +188,20 @@ def test_training_never_imports_the_evaluation_generator():
     code = ("import sys, dptracker_core.train.trainer, dptracker_core.data.registry; "
             "assert 'dptracker_core.eval.distractor_scenes' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_training_refuses_evaluation_media(image_root):
+    """Held-out and validation photographs and held-out stamp categories never reach a training set."""
+    held_out = image_root / "lomiri-wallpapers-20.04" / "usr" / "share" / "backgrounds"
+    held_out.mkdir(parents=True)
+    shutil.copy(image_root / "photos" / "p0.jpg", held_out / "a.jpg")
+    people = image_root / "tuxpaint-stamps-default" / "usr" / "share" / "tuxpaint" / "stamps" / "people"
+    people.mkdir(parents=True)
+    shutil.copy(image_root / "stamps" / "red.png", people / "red.png")
+    assert len(RealSceneDataset(image_root, ["photos/*"], ["stamps/*.png"], num_sequences=2)) == 2
+    with pytest.raises(DatasetError, match="lomiri-wallpapers-20.04/usr/share/backgrounds/a.jpg"):
+        RealSceneDataset(image_root, ["*/usr/share/backgrounds/*", "photos/*"], ["stamps/*.png"])
+    with pytest.raises(DatasetError, match="evaluation media"):
+        RealSceneDataset(image_root, ["photos/*"], ["**/*.png"])
+    # Evaluation itself reads them through the library.
+    assert len(ImageLibrary.from_patterns(image_root, ["lomiri-wallpapers-20.04/**/*.jpg"], ["stamps/*.png"]).backgrounds) == 1

@@ -30,6 +30,19 @@ from . import lowlight
 from .datasets import DatasetError, SequenceInfo, TrackingDataset
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".webp")
+# Media only evaluation may see, by their paths under the image root (docs/model-card.md): the
+# Debian packages reserved for held-out evaluation, the held-out and the validation photographs, and
+# Tux Paint's held-out stamp categories (top-level folders: stamps/military/vehicles/ is training data).
+EVALUATION_ONLY_PACKAGES = ("python3-mecavideo", "node-opencv", "opencv-doc", "mate-backgrounds",
+                            "lomiri-wallpapers-16.04", "lomiri-wallpapers-20.04")
+EVALUATION_ONLY_STAMPS = tuple(Path("tuxpaint-stamps-default/usr/share/tuxpaint/stamps") / category
+                               for category in ("vehicles", "people"))
+
+
+def evaluation_only(relative: str | Path) -> bool:
+    """Whether an image at ``relative`` (below the image root) is evaluation media."""
+    relative = Path(relative)
+    return relative.parts[0] in EVALUATION_ONLY_PACKAGES or any(relative.is_relative_to(s) for s in EVALUATION_ONLY_STAMPS)
 
 
 # --------------------------------------------------------------------------- image library
@@ -408,6 +421,9 @@ class RealSceneDataset(TrackingDataset):
         if num_sequences < 1:
             raise DatasetError(f"real_scenes: num_sequences must be >= 1, got {num_sequences}")
         self.library = ImageLibrary.from_patterns(root, backgrounds, objects)
+        if refused := [name for name in self.library.files if evaluation_only(name)]:
+            raise DatasetError(f"real_scenes: {len(refused)} images are evaluation media, never trained on "
+                               f"(first: {refused[0]}); narrow the patterns")
         self.config = SceneConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in (scene or {}).items()})
         self.num_sequences, self.seed, self.cache_size = num_sequences, seed, cache_size
         self._cache: OrderedDict[int, SceneSequence] = OrderedDict()

@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 import yaml
 
-from dptracker_core.data.real_scenes import IMAGE_SUFFIXES, _read_cutout
+from dptracker_core.data.real_scenes import IMAGE_SUFFIXES, _read_cutout, evaluation_only
 from dptracker_core.images import read_rgb
 
 REPO = Path(__file__).resolve().parents[2]
@@ -34,10 +34,6 @@ REPO = Path(__file__).resolve().parents[2]
 DEFAULT_SOURCE = Path("~/.cache/dptracker/image_sources")
 DEFAULT_OUTPUT = REPO / ".device_data" / "images"
 DEFAULT_CONFIG = REPO / "config" / "train_bundled.yaml"
-# Evaluation media: packages never trained on, and tuxpaint's held-out stamp categories (their
-# top-level folders only: stamps/military/vehicles/ is training data).
-HELD_OUT_PACKAGES = ("mate-backgrounds", "python3-mecavideo", "node-opencv", "opencv-doc")
-HELD_OUT_STAMPS = tuple(Path("tuxpaint-stamps-default/usr/share/tuxpaint/stamps") / c for c in ("vehicles", "people"))
 MARKER = "prepared.json"
 
 
@@ -56,7 +52,7 @@ def training_patterns(config: Path) -> tuple[list[str], list[str]]:
 
 
 def check_training_source(relative: Path) -> None:
-    if relative.parts[0] in HELD_OUT_PACKAGES or any(relative.is_relative_to(s) for s in HELD_OUT_STAMPS):
+    if evaluation_only(relative):
         raise PrepareError(f"{relative} is held-out evaluation media; it must not be trained on")
 
 
