@@ -1,4 +1,4 @@
-"""tools/eval_bundled_model.py's accuracy gate: what it records, what it keeps, what it refuses."""
+"""tools/eval_bundled_model.py: the accuracy gate (what it records, keeps and refuses), the sets, the tables."""
 import importlib.util
 import pathlib
 import sys
@@ -63,3 +63,15 @@ def test_unknown_set_name_is_refused_before_anything_is_written(tool, tmp_path, 
         tool.main(["--validation", "--sets", "RealDay", "--work", str(tmp_path / "work")])
     assert exit_info.value.code == 2
     assert "no set RealDay" in capsys.readouterr().err and not (tmp_path / "work").exists()
+
+
+def test_per_sequence_table_gives_the_paired_difference_and_its_standard_error(tool):
+    def tracker(values):
+        return {"success": sum(values) / len(values), "precision": 0.0,
+                "per_sequence": {f"s{k}": {"success": v} for k, v in enumerate(values)}}
+
+    metrics = {"kept": tracker([40.0, 50.0, 60.0]), "new": tracker([42.0, 53.0, 61.0]), "CSRT": tracker([40.0, 50.0, 60.0])}
+    mean, spread = tool.paired_difference(metrics, "kept", "new")
+    assert mean == pytest.approx(2.0) and spread == pytest.approx(1.0 / 3 ** 0.5)   # differences 2, 3, 1
+    assert tool.paired_difference(metrics, "kept", "CSRT") == (0.0, 0.0)
+    assert tool.per_sequence_table("ValDay", metrics).splitlines()[-1] == "| **minus kept, mean +- SE** | | +2.0 +- 0.6 | +0.0 +- 0.0 |"

@@ -145,6 +145,17 @@ class BaselineFactory:
         return StaticBox() if self.kind == "static" else OpenCVTracker(self.kind)
 
 
+def paired_difference(metrics: dict, reference: str, other: str) -> tuple[float, float]:
+    """Mean per-sequence success difference ``other`` - ``reference`` and its standard error (the
+    spread of the paired differences over the square root of their number): the yardstick for
+    keeping a setting or weights."""
+    names = sorted(metrics[reference]["per_sequence"])
+    differences = np.array([metrics[other]["per_sequence"][n]["success"] - metrics[reference]["per_sequence"][n]["success"]
+                            for n in names])
+    spread = differences.std(ddof=1) / np.sqrt(len(differences)) if len(differences) > 1 else float("nan")
+    return float(differences.mean()), float(spread)
+
+
 def per_sequence_table(set_name: str, metrics: dict) -> str:
     trackers = list(metrics)
     names = sorted(next(iter(metrics.values()))["per_sequence"])
@@ -154,6 +165,10 @@ def per_sequence_table(set_name: str, metrics: dict) -> str:
         lines.append(f"| {name} | " + " | ".join(f"{v:.1f}" for v in row) + " |")
     lines.append("| **mean AUC / prec@20** | " + " | ".join(
         f"**{metrics[t]['success']:.1f}** / {metrics[t]['precision']:.1f}" for t in trackers) + " |")
+    if len(trackers) > 1:
+        differences = (paired_difference(metrics, trackers[0], t) for t in trackers[1:])
+        lines.append(f"| **minus {trackers[0]}, mean +- SE** | | " + " | ".join(
+            f"{mean:+.1f} +- {spread:.1f}" for mean, spread in differences) + " |")
     return "\n".join(lines) + "\n"
 
 
