@@ -216,7 +216,7 @@ def main(argv=None) -> int:
     parser.add_argument("--validation", action="store_true",
                         help="run the validation sets (training sources under unseen seeds, and training cut-outs over "
                              "photographs held out by source) instead of the held-out ones: "
-                             "for choosing tracker settings, never for reporting")
+                             "for choosing tracker settings and weights, never for reporting")
     parser.add_argument("--sets", nargs="+", metavar="SET",
                         help="run only these of the sets (e.g. ValPhotoDay ValPhotoNight); all of them are written")
     parser.add_argument("--tracker", nargs="*", default=(), metavar="FIELD=VALUE",
