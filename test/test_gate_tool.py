@@ -75,3 +75,9 @@ def test_per_sequence_table_gives_the_paired_difference_and_its_standard_error(t
     assert mean == pytest.approx(2.0) and spread == pytest.approx(1.0 / 3 ** 0.5)   # differences 2, 3, 1
     assert tool.paired_difference(metrics, "kept", "CSRT") == (0.0, 0.0)
     assert tool.per_sequence_table("ValDay", metrics).splitlines()[-1] == "| **minus kept, mean +- SE** | | +2.0 +- 0.6 | +0.0 +- 0.0 |"
+
+
+def test_results_of_other_tracker_settings_go_to_their_own_folder(tool):
+    assert tool.result_name("kept", ()) == "kept"
+    assert tool.result_name("kept", (("size_update_rate", 0.05), ("window_power", 2))) == \
+        "kept@size_update_rate=0.05@window_power=2"

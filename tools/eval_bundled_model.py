@@ -145,6 +145,12 @@ class BaselineFactory:
         return StaticBox() if self.kind == "static" else OpenCVTracker(self.kind)
 
 
+def result_name(name: str, settings: tuple) -> str:
+    """A checkpoint's result folder (and tracker name in the tables): with tracker settings, their
+    values are part of it, since the runner keeps a folder's complete results instead of rerunning."""
+    return name + "".join(f"@{key}={value}" for key, value in settings)
+
+
 def paired_difference(metrics: dict, reference: str, other: str) -> tuple[float, float]:
     """Mean per-sequence success difference ``other`` - ``reference`` and its standard error (the
     spread of the paired differences over the square root of their number): the yardstick for
@@ -255,9 +261,9 @@ def main(argv=None) -> int:
         results = args.work / "results" / set_name
         folders = []
         for name, checkpoint in models.items():
-            folders.append(results / name)
+            folders.append(results / result_name(name, settings))
             run_benchmark(sequences, CheckpointTrackerFactory(checkpoint, "t", tracker_settings=settings), folders[-1], args.workers,
-                          description=f"{set_name} {name}")
+                          description=f"{set_name} {folders[-1].name}")
         if args.gate:
             gated_checkpoint = next(iter(models.values()))
             for path in ("torch:fp32", *args.gate):
