@@ -56,6 +56,11 @@ def test_source_held_out_validation_photographs_are_in_no_training_config(tool):
             used = {pattern.split("/")[0] for pattern in dataset.get("options", {}).get("backgrounds", ())}
             assert not used & packages, f"{config.name} trains on validation photographs {used & packages}"
     assert set(tool.VALIDATION_SETS) >= {"ValPhotoDay", "ValPhotoNight"}
+    # The media these sets film are the ones training refuses.
+    from dptracker_core.data.real_scenes import evaluation_only
+
+    for pattern in (*tool.VALIDATION_BACKGROUNDS, *tool.HELD_OUT_BACKGROUNDS, *tool.HELD_OUT_OBJECTS):
+        assert evaluation_only(pattern), pattern
 
 
 def test_unknown_set_name_is_refused_before_anything_is_written(tool, tmp_path, capsys):

@@ -107,28 +107,27 @@ def write_sets(work: Path, image_root: Path, num_frames: int, validation: bool =
     source, whose photo-region targets are unseen as well, by day and darkened (ValPhotoDay,
     ValPhotoNight). No Distractor set: its generator stays unseen."""
     from dptracker_core.synthetic import write_uavdark_layout
+
+    def write_day_and_night(day: str, night: str, sequences) -> None:
+        for seed, day_sequence in sequences:
+            write_uavdark_layout(roots[day], [day_sequence])
+            write_uavdark_layout(roots[night], [darkened(day_sequence, seed)])
+
     expected = VALIDATION_SETS if validation else HELD_OUT_SETS
-    if validation:
-        day, night = "ValDay", "ValNight"
-        real = real_sequences(image_root, num_frames, *training_sources(), VALIDATION_SEEDS)
-    else:
-        day, night = "RealDay", "RealNight"
-        real = real_sequences(image_root, num_frames, HELD_OUT_BACKGROUNDS, HELD_OUT_OBJECTS, REAL_SEEDS)
     roots = {name: work / name for name in expected}
     if all(len(list((roots[k] / "anno").glob("*.txt"))) == n for k, n in expected.items()):
         return roots
-    for seed, day_sequence in real:
-        write_uavdark_layout(roots[day], [day_sequence])
-        write_uavdark_layout(roots[night], [darkened(day_sequence, seed)])
     if validation:
-        deforming = real_sequences(image_root, num_frames, *training_sources(), DEFORM_SEEDS,
+        backgrounds, objects = training_sources()
+        write_day_and_night("ValDay", "ValNight", real_sequences(image_root, num_frames, backgrounds, objects, VALIDATION_SEEDS))
+        deforming = real_sequences(image_root, num_frames, backgrounds, objects, DEFORM_SEEDS,
                                    paste_probability=1.0, deform_amplitude=DEFORM_AMPLITUDE)
         write_uavdark_layout(roots["ValDeform"], (sequence for _, sequence in deforming))
-        _, objects = training_sources()
-        for seed, day_sequence in real_sequences(image_root, num_frames, VALIDATION_BACKGROUNDS, objects, PHOTO_SEEDS):
-            write_uavdark_layout(roots["ValPhotoDay"], [day_sequence])
-            write_uavdark_layout(roots["ValPhotoNight"], [darkened(day_sequence, seed)])
+        write_day_and_night("ValPhotoDay", "ValPhotoNight",
+                            real_sequences(image_root, num_frames, VALIDATION_BACKGROUNDS, objects, PHOTO_SEEDS))
     else:
+        write_day_and_night("RealDay", "RealNight",
+                            real_sequences(image_root, num_frames, HELD_OUT_BACKGROUNDS, HELD_OUT_OBJECTS, REAL_SEEDS))
         write_uavdark_layout(roots["Distractor"], distractor_sequences(num_frames))
     return roots
 

@@ -654,10 +654,9 @@ def export_inference_weights(checkpoint: str | os.PathLike | list, output: str |
     net = build_model(variant, mine=False)
     average = torch.optim.swa_utils.AveragedModel(net, use_buffers=True)
     for path in checkpoints:
-        load_checkpoint(net, path)   # strict: drops global_stat_x.*, checks every other key
+        state = load_checkpoint(net, path)   # strict: drops global_stat_x.*, checks every other key
         average.update_parameters(net)
     weights = {k: (v.to(dtype) if v.is_floating_point() else v) for k, v in average.module.state_dict().items()}
-    state = read_checkpoint(checkpoints[-1])
     meta = {k: state[k] for k in ("epoch", "iteration", "global_step", "net_type", "mode") if k in state}
     if len(checkpoints) > 1:
         meta["averaged_from"] = [Path(path).name for path in checkpoints]
