@@ -141,6 +141,37 @@ def test_distractor_aware_scenes_put_same_class_look_alikes_inside_the_search_re
     assert max(offsets(dataclasses.replace(config, distractor_offset=(1.5, 4.0)))) > 3.0
 
 
+def test_region_targets_get_look_alike_patches_of_their_photograph_near_them(image_root):
+    library = ImageLibrary.from_patterns(image_root, ["photos/*"], ["stamps/red.png"])
+    config = SceneConfig(width=320, height=240, num_frames=2, light_levels=("day",), light_weights=(1.0,),
+                         paste_probability=0.0, occluder_probability=0.0, target_size=(30.0, 40.0),
+                         distractor_offset=(1.5, 2.5), region_look_alike_probability=1.0)
+    placed = 0
+    for seed in range(8):
+        plain = SceneSequence(library, dataclasses.replace(config, region_look_alike_probability=0.0), seed)
+        scene = SceneSequence(library, config, seed)
+        assert not plain.region_look_alikes
+        # Drawn last: the same scene otherwise, up to the background under the look-alikes.
+        assert np.array_equal(plain.cameras, scene.cameras) and np.array_equal(plain.boxes, scene.boxes)
+        changed = np.any(plain.background != scene.background, axis=2)
+        (x0, y0), (x1, y1) = scene.region.min(0).astype(int), scene.region.max(0).astype(int)
+        assert not changed[y0:y1, x0:x1].any()          # the target itself is untouched
+        target = scene.background[y0:y1, x0:x1]
+        size = np.sqrt((x1 - x0) * (y1 - y0))
+        for corners in scene.region_look_alikes:
+            placed += 1
+            (px, py), (qx, qy) = corners.min(0).astype(int), corners.max(0).astype(int)
+            assert 1.5 <= np.linalg.norm(corners.mean(0) - scene.region.mean(0)) / size <= 2.5 + 1e-6
+            assert changed[py:qy, px:qx].mean() > 0.5
+            changed[py:qy, px:qx] = False
+            # The patch looks more like the target than what the photograph had there.
+            before = cv2.matchTemplate(plain.background[py:qy, px:qx], target, cv2.TM_CCOEFF_NORMED).item()
+            after = cv2.matchTemplate(scene.background[py:qy, px:qx], target, cv2.TM_CCOEFF_NORMED).item()
+            assert after > before
+        assert not changed.any()                         # nothing but the look-alikes was drawn
+    assert placed >= 8
+
+
 def test_night_is_darker_and_noisier_than_day():
     rng = np.random.default_rng(1)
     low = rng.uniform(60, 200, (6, 8, 3)).astype(np.float32)

@@ -260,7 +260,7 @@ def test_time_box_checkpoints_mid_epoch_and_resumes(tmp_path):
 
 def test_config_files_load_and_reject_typos(tmp_path):
     for name in ("train_b.yaml", "train_t.yaml", "train_synthetic.yaml", "train_bundled.yaml", "train_distractor.yaml",
-                 "train_scale.yaml", "train_long.yaml", "train_head.yaml"):
+                 "train_scale.yaml", "train_long.yaml", "train_head.yaml", "train_negatives.yaml"):
         config = load_config(REPO / "config" / name)
         assert config.data.datasets
     # The distractor-aware scene options are SceneConfig fields (RealSceneDataset builds it from them).
@@ -268,6 +268,8 @@ def test_config_files_load_and_reject_typos(tmp_path):
 
     scene = load_config(REPO / "config" / "train_distractor.yaml").data.datasets[0].options["scene"]
     assert SceneConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in scene.items()}).distractor_offset == (0.8, 2.0)
+    scene = load_config(REPO / "config" / "train_negatives.yaml").data.datasets[0].options["scene"]
+    assert SceneConfig(**scene).region_look_alike_probability == 0.8
     # The search crop's jitter reaches the pair sampler.
     from dptracker_core.train.trainer import pair_processing
 

@@ -164,6 +164,11 @@ class SceneConfig:
     # A cut-out target that deforms (a walking person, a flapping bird): its width and height
     # stretch in opposite senses, area kept, by up to exp(+-amplitude), with periods of 8-40 frames.
     deform_amplitude: float = 0.0
+    # Hard negatives for a target that is a region of the photograph: with this probability, one or
+    # two look-alike patches of the same photograph are blended into the scene near it, either the
+    # target region itself (its twin, recoloured or not) or the region of the photograph outside the
+    # target's neighbourhood that matches it best (normalised cross-correlation).
+    region_look_alike_probability: float = 0.0
 
 
 @dataclass
@@ -225,6 +230,11 @@ class SceneSequence:
         self._lamps(rng, scene_w, scene_h)
         if self.target_is_cutout and config.deform_amplitude > 0:
             self._deform(rng, self.target, config.deform_amplitude)
+        self.region_look_alikes: list[np.ndarray] = []   # (4, 2) corners of each, as the region's
+        if not self.target_is_cutout and config.region_look_alike_probability > 0 \
+                and rng.random() < config.region_look_alike_probability:
+            for _ in range(int(rng.integers(1, 3))):
+                self._region_look_alike(rng)
         self.boxes, self.visible = self._annotate()
 
     # ------------------------------------------------------------------ planning
@@ -281,6 +291,46 @@ class SceneSequence:
         if rng.random() < 0.5:   # a recoloured twin: mix the channels a little
             mover.tint = np.eye(3) * (1 - (w := rng.uniform(0.2, 0.7))) + w * rng.dirichlet(np.ones(3), 3)
         return mover
+
+    def _region_look_alike(self, rng: np.random.Generator, tries: int = 20) -> None:
+        """Blend a look-alike of the target region into the background (drawn last, so that the rest of
+        a scene is the same with and without), at ``distractor_offset`` target sizes from it, where it
+        covers neither the target nor a look-alike already placed."""
+        (x0, y0), (x1, y1) = self.region.min(0).astype(int), self.region.max(0).astype(int)
+        w, h = x1 - x0, y1 - y0
+        height, width = self.background.shape[:2]
+        target = self.background[y0:y1, x0:x1]
+        if rng.random() < 0.5:
+            patch = target.astype(np.float32)
+            if rng.random() < 0.5:   # recoloured, as the cut-outs' twins
+                tint = np.eye(3) * (1 - (mix := rng.uniform(0.2, 0.7))) + mix * rng.dirichlet(np.ones(3), 3)
+                patch = np.clip(patch @ tint.T.astype(np.float32), 0, 255)
+        else:
+            match = cv2.matchTemplate(self.background, target, cv2.TM_CCOEFF_NORMED)
+            # Not the target itself, nor a region overlapping it by more than a third of its side.
+            match[max(0, y0 - h // 3 * 2):y0 + h // 3 * 2 + 1, max(0, x0 - w // 3 * 2):x0 + w // 3 * 2 + 1] = -np.inf
+            my, mx = np.unravel_index(int(np.argmax(match)), match.shape)
+            patch = self.background[my:my + h, mx:mx + w].astype(np.float32)
+        size = np.sqrt(w * h)
+        taken = [self.region, *self.region_look_alikes]
+        for _ in range(tries):
+            angle = rng.uniform(0, 2 * np.pi)
+            centre = self.region.mean(0) + rng.uniform(*self.config.distractor_offset) * size * np.array([np.cos(angle), np.sin(angle)])
+            px, py = np.round(centre - np.array([w, h]) / 2).astype(int)
+            corners = np.array([[px, py], [px + w, py], [px + w, py + h], [px, py + h]], np.float64)
+            inside = px >= 0 and py >= 0 and px + w <= width and py + h <= height
+            if inside and all(_overlap_area(corners, other) == 0 for other in taken):
+                break
+        else:
+            return
+        # A feathered edge: no hard seam to tell the look-alike from the scene.
+        feather = max(1.0, 0.08 * min(w, h))
+        mask = np.zeros((h, w), np.float32)
+        mask[int(feather):h - int(feather), int(feather):w - int(feather)] = 1
+        mask = cv2.GaussianBlur(mask, (0, 0), feather)[..., None]
+        scene = self.background[py:py + h, px:px + w].astype(np.float32)
+        self.background[py:py + h, px:px + w] = (scene * (1 - mask) + patch * mask).astype(np.uint8)
+        self.region_look_alikes.append(corners)
 
     def _crossing(self, rng: np.random.Generator, path: np.ndarray, size: float) -> _Mover:
         """An occluder whose path crosses the target's at a random frame."""
