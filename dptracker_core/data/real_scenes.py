@@ -133,6 +133,12 @@ def _smooth(rng: np.random.Generator, n: int, min_period: float, max_period: flo
     return sum(w * np.sin(2 * np.pi * t / p + rng.uniform(0, 2 * np.pi)) for w, p in zip(weights, periods, strict=True))
 
 
+def _recolouring(rng: np.random.Generator) -> np.ndarray:
+    """A 3x3 colour mixing matrix that mixes the channels a little: a look-alike's new colours."""
+    mix = rng.uniform(0.2, 0.7)
+    return np.eye(3) * (1 - mix) + mix * rng.dirichlet(np.ones(3), 3)
+
+
 def _polygon_area(points: np.ndarray) -> float:
     return float(cv2.contourArea(points.astype(np.float32)))
 
@@ -288,8 +294,8 @@ class SceneSequence:
             index = int(rng.choice(self.library.same_class(self.target.index) or [self.target.index]))
         offset = rng.uniform(*self.config.distractor_offset) * size * np.array([np.cos(a := rng.uniform(0, 2 * np.pi)), np.sin(a)])
         mover = self._mover(rng, index, centre + offset, size * rng.uniform(0.8, 1.25))
-        if rng.random() < 0.5:   # a recoloured twin: mix the channels a little
-            mover.tint = np.eye(3) * (1 - (w := rng.uniform(0.2, 0.7))) + w * rng.dirichlet(np.ones(3), 3)
+        if rng.random() < 0.5:   # a recoloured twin
+            mover.tint = _recolouring(rng)
         return mover
 
     def _region_look_alike(self, rng: np.random.Generator, tries: int = 20) -> None:
@@ -303,8 +309,7 @@ class SceneSequence:
         if rng.random() < 0.5:
             patch = target.astype(np.float32)
             if rng.random() < 0.5:   # recoloured, as the cut-outs' twins
-                tint = np.eye(3) * (1 - (mix := rng.uniform(0.2, 0.7))) + mix * rng.dirichlet(np.ones(3), 3)
-                patch = np.clip(patch @ tint.T.astype(np.float32), 0, 255)
+                patch = np.clip(patch @ _recolouring(rng).T.astype(np.float32), 0, 255)
         else:
             match = cv2.matchTemplate(self.background, target, cv2.TM_CCOEFF_NORMED)
             # Not the target itself, nor a region overlapping it by more than a third of its side.
