@@ -6,6 +6,7 @@ at once instead of sending discovery traffic onto the machine's network.
 """
 import collections
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -17,6 +18,12 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 # machine a second thread spins against the other load, and results must not depend on which test first
 # loaded a tracker. The library itself leaves the thread count alone (see set_torch_threads).
 os.environ.setdefault('OMP_NUM_THREADS', '1')
+
+# A suite started in the background of a shell without job control (`cmd &` in a script, nohup) inherits
+# SIGINT ignored, and would hand that on to every node it starts, which then ignores the SIGINT the
+# shutdown tests send. A handler, unlike SIG_IGN, is reset to the default in an exec'd child.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 # Parallel workers (pytest-xdist, `make test`) talk over DDS domains of their own: the nodes, consoles
 # and peers of one worker never meet another's.
