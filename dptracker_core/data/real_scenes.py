@@ -139,6 +139,11 @@ def _recolouring(rng: np.random.Generator) -> np.ndarray:
     return np.eye(3) * (1 - mix) + mix * rng.dirichlet(np.ones(3), 3)
 
 
+def _box_corners(x0: float, y0: float, x1: float, y1: float) -> np.ndarray:
+    """The (4, 2) corners of an axis-aligned box, clockwise from its top-left, as outlines are kept."""
+    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], np.float64)
+
+
 def _polygon_area(points: np.ndarray) -> float:
     return float(cv2.contourArea(points.astype(np.float32)))
 
@@ -239,8 +244,7 @@ class SceneSequence:
         self.region_look_alikes: list[np.ndarray] = []   # (4, 2) corners of each, as the region's
         if not self.target_is_cutout and config.region_look_alike_probability > 0 \
                 and rng.random() < config.region_look_alike_probability:
-            for _ in range(int(rng.integers(1, 3))):
-                self._region_look_alike(rng)
+            self._region_look_alikes(rng, int(rng.integers(1, 3)))
         self.boxes, self.visible = self._annotate()
 
     # ------------------------------------------------------------------ planning
@@ -292,50 +296,63 @@ class SceneSequence:
         index = self.target.index if same else int(rng.integers(len(self.library.objects)))
         if not same and self.config.same_class_probability > 0 and rng.random() < self.config.same_class_probability:
             index = int(rng.choice(self.library.same_class(self.target.index) or [self.target.index]))
-        offset = rng.uniform(*self.config.distractor_offset) * size * np.array([np.cos(a := rng.uniform(0, 2 * np.pi)), np.sin(a)])
-        mover = self._mover(rng, index, centre + offset, size * rng.uniform(0.8, 1.25))
+        mover = self._mover(rng, index, centre + self._look_alike_offset(rng, size), size * rng.uniform(0.8, 1.25))
         if rng.random() < 0.5:   # a recoloured twin
             mover.tint = _recolouring(rng)
         return mover
 
-    def _region_look_alike(self, rng: np.random.Generator, tries: int = 20) -> None:
-        """Blend a look-alike of the target region into the background (drawn last, so that the rest of
-        a scene is the same with and without), at ``distractor_offset`` target sizes from it, where it
-        covers neither the target nor a look-alike already placed."""
+    def _look_alike_offset(self, rng: np.random.Generator, size: float) -> np.ndarray:
+        """Where a look-alike starts from the target: ``distractor_offset`` target sizes in a random direction."""
+        distance = rng.uniform(*self.config.distractor_offset) * size
+        angle = rng.uniform(0, 2 * np.pi)
+        return distance * np.array([np.cos(angle), np.sin(angle)])
+
+    def _region_look_alikes(self, rng: np.random.Generator, count: int, tries: int = 20) -> None:
+        """Blend ``count`` look-alikes of the target region into the background (drawn last, so that the
+        rest of a scene is the same with and without), each where it covers neither the target nor a
+        look-alike already placed. The best match is sought in the photograph as it was, not among the
+        look-alikes already blended in."""
         (x0, y0), (x1, y1) = self.region.min(0).astype(int), self.region.max(0).astype(int)
         w, h = x1 - x0, y1 - y0
-        height, width = self.background.shape[:2]
-        target = self.background[y0:y1, x0:x1]
-        if rng.random() < 0.5:
-            patch = target.astype(np.float32)
-            if rng.random() < 0.5:   # recoloured, as the cut-outs' twins
-                patch = np.clip(patch @ _recolouring(rng).T.astype(np.float32), 0, 255)
-        else:
-            match = cv2.matchTemplate(self.background, target, cv2.TM_CCOEFF_NORMED)
-            # Not the target itself, nor a region overlapping it by more than a third of its side.
-            match[max(0, y0 - h // 3 * 2):y0 + h // 3 * 2 + 1, max(0, x0 - w // 3 * 2):x0 + w // 3 * 2 + 1] = -np.inf
-            my, mx = np.unravel_index(int(np.argmax(match)), match.shape)
-            patch = self.background[my:my + h, mx:mx + w].astype(np.float32)
-        size = np.sqrt(w * h)
-        taken = [self.region, *self.region_look_alikes]
-        for _ in range(tries):
-            angle = rng.uniform(0, 2 * np.pi)
-            centre = self.region.mean(0) + rng.uniform(*self.config.distractor_offset) * size * np.array([np.cos(angle), np.sin(angle)])
-            px, py = np.round(centre - np.array([w, h]) / 2).astype(int)
-            corners = np.array([[px, py], [px + w, py], [px + w, py + h], [px, py + h]], np.float64)
-            inside = px >= 0 and py >= 0 and px + w <= width and py + h <= height
-            if inside and all(_overlap_area(corners, other) == 0 for other in taken):
-                break
-        else:
-            return
-        # A feathered edge: no hard seam to tell the look-alike from the scene.
+        target = self.background[y0:y1, x0:x1].astype(np.float32)
+        match = cv2.matchTemplate(self.background, self.background[y0:y1, x0:x1], cv2.TM_CCOEFF_NORMED)
+        # Not the target itself, nor a region overlapping it by more than a third of its side.
+        match[max(0, y0 - h // 3 * 2):y0 + h // 3 * 2 + 1, max(0, x0 - w // 3 * 2):x0 + w // 3 * 2 + 1] = -np.inf
+        my, mx = np.unravel_index(int(np.argmax(match)), match.shape)
+        best_match = self.background[my:my + h, mx:mx + w].astype(np.float32)
+        # A feathered edge: no hard seam to tell a look-alike from the scene.
         feather = max(1.0, 0.08 * min(w, h))
         mask = np.zeros((h, w), np.float32)
         mask[int(feather):h - int(feather), int(feather):w - int(feather)] = 1
         mask = cv2.GaussianBlur(mask, (0, 0), feather)[..., None]
-        scene = self.background[py:py + h, px:px + w].astype(np.float32)
-        self.background[py:py + h, px:px + w] = (scene * (1 - mask) + patch * mask).astype(np.uint8)
-        self.region_look_alikes.append(corners)
+        for _ in range(count):
+            if rng.random() < 0.5:
+                patch = target
+                if rng.random() < 0.5:   # recoloured, as the cut-outs' twins
+                    patch = np.clip(patch @ _recolouring(rng).T.astype(np.float32), 0, 255)
+            else:
+                patch = best_match
+            corners = self._free_region_spot(rng, w, h, tries)
+            if corners is None:
+                continue
+            px, py = corners[0].astype(int)
+            scene = self.background[py:py + h, px:px + w].astype(np.float32)
+            self.background[py:py + h, px:px + w] = (scene * (1 - mask) + patch * mask).astype(np.uint8)
+            self.region_look_alikes.append(corners)
+
+    def _free_region_spot(self, rng: np.random.Generator, w: int, h: int, tries: int) -> np.ndarray | None:
+        """The corners of a w x h box at a look-alike's offset from the target region, inside the
+        background and over neither the region nor a look-alike already placed; None after ``tries``."""
+        height, width = self.background.shape[:2]
+        taken = [self.region, *self.region_look_alikes]
+        for _ in range(tries):
+            px, py = np.round(self.region.mean(0) + self._look_alike_offset(rng, np.sqrt(w * h))
+                              - np.array([w, h]) / 2).astype(int)
+            corners = _box_corners(px, py, px + w, py + h)
+            inside = px >= 0 and py >= 0 and px + w <= width and py + h <= height
+            if inside and all(_overlap_area(corners, other) == 0 for other in taken):
+                return corners
+        return None
 
     def _crossing(self, rng: np.random.Generator, path: np.ndarray, size: float) -> _Mover:
         """An occluder whose path crosses the target's at a random frame."""
@@ -368,7 +385,7 @@ class SceneSequence:
             energy_inside = inside / ((x1 - x0) * (y1 - y0))
             score = energy_inside - 0.3 * (ring - inside) / max(1.0, 8 * w * h)
             if score > best_score and energy_inside >= min_energy:
-                best, best_score = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], np.float64), score
+                best, best_score = _box_corners(x0, y0, x1, y1), score
         return best
 
     def _lamps(self, rng: np.random.Generator, scene_w: int, scene_h: int) -> None:
