@@ -255,3 +255,29 @@ def test_track_says_where_its_time_went(tiny_tracker, reference_frames, referenc
     timing = tiny_tracker.timing
     assert all(part > 0 for part in timing) and timing.network_s > timing.crop_s
     assert sum(timing) <= elapsed
+
+
+def test_template_update_crops_the_template_again_at_confident_boxes(reference_frames, reference_init_box):
+    model = reference_model("t")
+
+    def template_crops(config):
+        tracker = Tracker(model, config=config)
+        tracker.initialize(reference_frames[0], reference_init_box)
+        first = tracker._template_input
+        crops = []
+        for k in range(1, 5):
+            tracker.track(reference_frames[k])
+            crops.append(tracker._template_input)
+        return first, crops, tracker
+
+    first, crops, _ = template_crops(TrackerConfig())
+    assert all(crop is first for crop in crops)                      # the official template throughout
+    first, crops, _ = template_crops(TrackerConfig(template_update_interval=2, template_update_score=1.1))
+    assert all(crop is first for crop in crops)                      # no frame was confident enough
+    first, crops, tracker = template_crops(TrackerConfig(template_update_interval=2, template_update_score=0.0))
+    assert crops[0] is first and crops[1] is not first and crops[2] is crops[1] and crops[3] is not crops[1]
+    expected = sample_target(reference_frames[4], tracker.state, tracker.config.template_factor,
+                             tracker.config.template_size)
+    torch.testing.assert_close(crops[3], tracker.network_input(expected.patch))
+    with pytest.raises(ValueError, match="template_update_interval"):
+        TrackerConfig(template_update_interval=-1)

@@ -76,6 +76,12 @@ class TrackerConfig:
     # 1 = the official Hann window on the score map. The window is raised to this power
     # (``postprocess.hann_window``): above 1 a peak far from the last position is penalised more.
     window_power: float = 1.0
+    # 0 = the official template: the first frame's, for the whole track. Otherwise every
+    # ``template_update_interval`` frames the template is cropped again at the tracked box, if that
+    # frame's score is at least ``template_update_score`` (a doubtful box would teach it the wrong
+    # thing), so that a target whose look changes (night lighting, a person walking) stays matched.
+    template_update_interval: int = 0
+    template_update_score: float = 0.5
 
     def __post_init__(self):
         if not 0.0 < self.size_update_rate <= 1.0:
@@ -84,6 +90,8 @@ class TrackerConfig:
             raise ValueError(f"scale_penalty must be >= 0, got {self.scale_penalty}")
         if self.window_power < 0.0:
             raise ValueError(f"window_power must be >= 0, got {self.window_power}")
+        if self.template_update_interval < 0:
+            raise ValueError(f"template_update_interval must be >= 0, got {self.template_update_interval}")
 
 
 # The checkpoint entry with the tracker settings its weights were validated with ({field: value}).
@@ -212,6 +220,7 @@ class Tracker:
         self.state: list[float] | None = None
         self.track_state = TrackState.IDLE
         self._low_frames = 0
+        self._frames_since_template = 0
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, variant: str = "t", backend: str = "auto",
@@ -293,14 +302,18 @@ class Tracker:
         self._image_shape = None
         self._check_image(image, color)
         box = _check_box(box, image.shape[1], image.shape[0])
-        crop = sample_target(image, box, self.config.template_factor, self.config.template_size)
-        self._template_input = self.network_input(crop.patch, color)
-        self._template = self.backend.encode_template(self._template_input)
+        self._set_template(image, box, color)
         self._ce_mask = self.backend.ce_template_mask()
         self._image_shape = image.shape
         self.state = list(box)
         self.track_state = TrackState.TRACKING
         self._low_frames = 0
+        self._frames_since_template = 0
+
+    def _set_template(self, image: np.ndarray, box: Sequence[float], color: str) -> None:
+        crop = sample_target(image, box, self.config.template_factor, self.config.template_size)
+        self._template_input = self.network_input(crop.patch, color)
+        self._template = self.backend.encode_template(self._template_input)
 
     def _search_factor(self) -> float:
         lost = self.config.recovery and self.track_state == TrackState.LOST
@@ -327,6 +340,7 @@ class Tracker:
             box = damp_size(self.state, box, rate)
         self.state = clip_box(box, height, width, margin=self.config.clip_margin)
         self._update_state(score)
+        self._maybe_update_template(image, score, color)
         self.timing = TrackTiming(cropped - started, predicted - cropped, time.perf_counter() - predicted)
         return TrackResult(tuple(self.state), score, self.track_state)
 
@@ -340,6 +354,15 @@ class Tracker:
         if config.size_rate_by_score:
             rate *= float(score_map.flatten()[response.argmax()])
         return rate
+
+    def _maybe_update_template(self, image: np.ndarray, score: float, color: str) -> None:
+        interval = self.config.template_update_interval
+        if interval == 0:
+            return
+        self._frames_since_template += 1
+        if self._frames_since_template >= interval and score >= self.config.template_update_score:
+            self._set_template(image, self.state, color)
+            self._frames_since_template = 0
 
     def _update_state(self, score: float) -> None:
         if score >= self.config.found_score:
