@@ -121,7 +121,7 @@ class TrackTiming(typing.NamedTuple):
 
     crop_s: float      # crop, colour order and normalisation of the search region
     network_s: float   # the backend's forward pass
-    box_s: float       # window, peak box mapped back, clipping, state
+    box_s: float       # window, peak box mapped back, clipping, state, template update
 
 
 @dataclasses.dataclass(frozen=True)
