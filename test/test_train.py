@@ -260,7 +260,7 @@ def test_time_box_checkpoints_mid_epoch_and_resumes(tmp_path):
 
 def test_config_files_load_and_reject_typos(tmp_path):
     for name in ("train_b.yaml", "train_t.yaml", "train_synthetic.yaml", "train_bundled.yaml", "train_distractor.yaml",
-                 "train_scale.yaml", "train_long.yaml", "train_head.yaml", "train_negatives.yaml"):
+                 "train_scale.yaml", "train_long.yaml", "train_head.yaml", "train_negatives.yaml", "train_high_lr.yaml"):
         config = load_config(REPO / "config" / name)
         assert config.data.datasets
     # The distractor-aware scene options are SceneConfig fields (RealSceneDataset builds it from them).
