@@ -4,7 +4,9 @@ Official procedure (``lib/test/tracker/dptrack_{b,t}.py``): the template is crop
 once from the first frame (factor 2, 128 px); every frame is searched in a crop of
 factor 4 (256 px) around the previous box; the score map is multiplied by a
 centred Hann window, the box read at its peak, mapped back and clipped with a
-10 px margin. Nothing here changes those boxes unless ``recovery`` is enabled.
+10 px margin. With ``TrackerConfig``'s defaults nothing here changes those boxes; the options
+that do (recovery, size damping, the window's power, template update) are off unless set, or
+stored with the weights.
 """
 from __future__ import annotations
 
