@@ -314,8 +314,9 @@ class SceneSequence:
         look-alikes already blended in."""
         (x0, y0), (x1, y1) = self.region.min(0).astype(int), self.region.max(0).astype(int)
         w, h = x1 - x0, y1 - y0
-        target = self.background[y0:y1, x0:x1].astype(np.float32)
-        match = cv2.matchTemplate(self.background, self.background[y0:y1, x0:x1], cv2.TM_CCOEFF_NORMED)
+        region = self.background[y0:y1, x0:x1]
+        target = region.astype(np.float32)   # a copy: the background changes as look-alikes go in
+        match = cv2.matchTemplate(self.background, region, cv2.TM_CCOEFF_NORMED)
         # Not the target itself, nor a region overlapping it by more than a third of its side.
         match[max(0, y0 - h // 3 * 2):y0 + h // 3 * 2 + 1, max(0, x0 - w // 3 * 2):x0 + w // 3 * 2 + 1] = -np.inf
         my, mx = np.unravel_index(int(np.argmax(match)), match.shape)
