@@ -5,8 +5,8 @@ once from the first frame (factor 2, 128 px); every frame is searched in a crop 
 factor 4 (256 px) around the previous box; the score map is multiplied by a
 centred Hann window, the box read at its peak, mapped back and clipped with a
 10 px margin. With ``TrackerConfig``'s defaults nothing here changes those boxes; the options
-that do (recovery, size damping, the window's power, template update) are off unless set, or
-stored with the weights.
+that do (recovery, size damping, SiamRPN's scale penalty and score-weighted size rate, the
+window's power, template update) are off unless set, or stored with the weights.
 """
 from __future__ import annotations
 
