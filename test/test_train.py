@@ -259,10 +259,10 @@ def test_time_box_checkpoints_mid_epoch_and_resumes(tmp_path):
 # --------------------------------------------------------------------------- config
 
 def test_config_files_load_and_reject_typos(tmp_path):
-    for name in ("train_b.yaml", "train_t.yaml", "train_synthetic.yaml", "train_bundled.yaml", "train_distractor.yaml",
-                 "train_scale.yaml", "train_long.yaml", "train_head.yaml", "train_negatives.yaml", "train_high_lr.yaml"):
-        config = load_config(REPO / "config" / name)
-        assert config.data.datasets
+    configs = sorted((REPO / "config").glob("train_*.yaml"))
+    assert len(configs) >= 11
+    for path in configs:
+        assert load_config(path).data.datasets, path.name
     # The distractor-aware scene options are SceneConfig fields (RealSceneDataset builds it from them).
     from dptracker_core.data.real_scenes import SceneConfig
 
@@ -283,6 +283,16 @@ def test_config_files_load_and_reject_typos(tmp_path):
         load_config(REPO / "config" / "train_t.yaml", ["train.lrr=1"])
     with pytest.raises(ConfigError, match="nosuch"):
         load_config(REPO / "config" / "train_t.yaml", [], ["nosuch=/x"])
+
+
+def test_no_training_config_trains_on_evaluation_media():
+    from dptracker_core.data.real_scenes import evaluation_only
+
+    patterns = [(path.name, pattern) for path in sorted((REPO / "config").glob("train_*.yaml"))
+                for dataset in load_config(path).data.datasets if dataset.name == "real_scenes"
+                for pattern in dataset.options["backgrounds"] + dataset.options["objects"]]
+    assert any("wesnoth" in pattern for _, pattern in patterns)
+    assert [entry for entry in patterns if evaluation_only(entry[1])] == []
 
 
 def test_missing_dataset_root_is_a_clear_error(tmp_path, capsys):

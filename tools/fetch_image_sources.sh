@@ -3,13 +3,17 @@
 # evaluated on, and unpack each into DIR/<package>/ (no installation, no root needed).
 #   tools/fetch_image_sources.sh [DIR]      (default: ~/.cache/dptracker/image_sources)
 # Training: plasma-workspace-wallpapers, gnome-backgrounds, lomiri-wallpapers, ukui-wallpapers
-# (backgrounds) and tuxpaint-stamps-default (cut-outs, all categories but vehicles and people).
+# (backgrounds), tuxpaint-stamps-default (cut-outs, all categories but vehicles and people),
+# gcompris-qt-data (photographs, and drawn cut-outs; its Qt resource bundles are unpacked into
+# gcompris-qt-data/rcc/ by tools/unpack_qt_resources.py) and wesnoth-1.16-data (painted portraits).
 # Validation only (choosing settings and weights): lomiri-wallpapers-16.04 and -20.04 (photographs).
 # Held out for evaluation only: mate-backgrounds (photographs) and tuxpaint's vehicles and people.
 set -euo pipefail
 DIR=${1:-${XDG_CACHE_HOME:-$HOME/.cache}/dptracker/image_sources}
 PACKAGES=(plasma-workspace-wallpapers gnome-backgrounds lomiri-wallpapers ukui-wallpapers
-          tuxpaint-stamps-default mate-backgrounds lomiri-wallpapers-16.04 lomiri-wallpapers-20.04)
+          tuxpaint-stamps-default gcompris-qt-data wesnoth-1.16-data
+          mate-backgrounds lomiri-wallpapers-16.04 lomiri-wallpapers-20.04)
+TOOLS=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 mkdir -p "$DIR/debs"
 cd "$DIR/debs"
 for package in "${PACKAGES[@]}"; do
@@ -19,6 +23,10 @@ for package in "${PACKAGES[@]}"; do
     fi
     mkdir -p "$DIR/$package.partial"
     dpkg -x "${package}"_*.deb "$DIR/$package.partial"
+    if [ "$package" = gcompris-qt-data ]; then
+        python3 "$TOOLS/unpack_qt_resources.py" "$DIR/$package.partial/rcc" \
+            "$DIR/$package.partial"/usr/share/gcompris-qt/rcc/*.rcc >/dev/null
+    fi
     mv "$DIR/$package.partial" "$DIR/$package"
 done
 echo "$DIR"
