@@ -2,9 +2,10 @@
 # 30-iteration warm-up, cosine to 5 %, the region look-alike mixture 3:1 with the synthetic city) with
 # two more Debian packages among the training sources: GCompris's photographs (tools, fishes, monuments,
 # animals, instruments, landscapes: backgrounds and photo-region targets) and its drawn word pictures,
-# and Battle for Wesnoth's painted portraits (people and creatures: cut-outs). 700 iterations (11,200
-# pairs, about 80 minutes of one CPU thread in fp32), every epoch kept. Its cut-out twin for a soup:
-# scene.paste_probability 1.0, seed 72, scene seed 1860000. Image root: --root real_scenes=DIR.
+# and Battle for Wesnoth's painted portraits (people and creatures: cut-outs). The cosine runs over 700
+# iterations (11,200 pairs), every epoch kept; the 82-minute time box stopped it at iteration 618 on one
+# AMD EPYC thread in fp32 (2.0 pairs/s). Its cut-out twin for a soup: scene.paste_probability 1.0,
+# seed 72, scene seed 1860000, train.max_minutes 78. Image root: --root real_scenes=DIR.
 # Held out, never trained on: the package mate-backgrounds, tuxpaint's vehicles/ and people/ stamps,
 # the photographs of the validation-only packages lomiri-wallpapers-16.04 and -20.04, and the Debian
 # packages python3-mecavideo, node-opencv and opencv-doc.
