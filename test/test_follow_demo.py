@@ -39,9 +39,14 @@ def test_gimbal_view_turns_the_camera_and_leaves_the_flight_as_it_was():
 @pytest.mark.slow
 def test_closed_loop_keeps_the_target_centred_where_open_loop_does_not(venv_python, tmp_path):
     out = tmp_path / "follow"
-    # A short flight (the same seed as the demo) on the torch path, at a rate a busy two-core machine keeps up with.
+    # A short flight on the torch path, at a rate a busy two-core machine keeps up with. Seed 33, not the
+    # demo's: its target drifts far off a still camera's centre (77 % of frames outside), and the bundled
+    # model holds it throughout (peak score >= 0.33 on every frame, never LOST, in a frame-by-frame replay
+    # of the loop, also with the command one or two frames late and every third frame dropped). On the
+    # demo's seed the track is LOST on 8-10 of the 60 frames, and the head then drifts with the scene, so
+    # the share of centred frames depends on the model's margin and the machine's load, not on the loop.
     result = run_process_group([venv_python.with_name("dptracker-demo"), "--follow", "--frames", "60", "--rate", "5",
-                                "--backend", "torch", "--out", out], timeout=300)
+                                "--seed", "33", "--backend", "torch", "--out", out], timeout=300)
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
     assert "=== DPTracker follow demo summary ===" in result.stdout
     assert noise_lines(result.stdout + result.stderr) == []
