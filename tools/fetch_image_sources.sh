@@ -5,13 +5,14 @@
 # Training: plasma-workspace-wallpapers, gnome-backgrounds, lomiri-wallpapers, ukui-wallpapers
 # (backgrounds), tuxpaint-stamps-default (cut-outs, all categories but vehicles and people),
 # gcompris-qt-data (photographs, and drawn cut-outs; its Qt resource bundles are unpacked into
-# gcompris-qt-data/rcc/ by tools/unpack_qt_resources.py) and wesnoth-1.16-data (painted portraits).
+# gcompris-qt-data/rcc/ by tools/unpack_qt_resources.py), wesnoth-1.16-data (painted portraits) and
+# openclipart-png (drawn people and vehicles).
 # Validation only (choosing settings and weights): lomiri-wallpapers-16.04 and -20.04 (photographs).
 # Held out for evaluation only: mate-backgrounds (photographs) and tuxpaint's vehicles and people.
 set -euo pipefail
 DIR=${1:-${XDG_CACHE_HOME:-$HOME/.cache}/dptracker/image_sources}
 PACKAGES=(plasma-workspace-wallpapers gnome-backgrounds lomiri-wallpapers ukui-wallpapers
-          tuxpaint-stamps-default gcompris-qt-data wesnoth-1.16-data
+          tuxpaint-stamps-default gcompris-qt-data wesnoth-1.16-data openclipart-png
           mate-backgrounds lomiri-wallpapers-16.04 lomiri-wallpapers-20.04)
 TOOLS=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 mkdir -p "$DIR/debs"
