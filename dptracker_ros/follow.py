@@ -57,6 +57,11 @@ def camera_info(sequence: NightSequence, header: Header) -> CameraInfo:
                       p=np.column_stack([k, np.zeros(3)]).ravel().tolist())
 
 
+def follow_sequence(frames: int, seed: int) -> NightSequence:
+    """The follow demo's flight: the generator's 640x480 night sequence of that seed."""
+    return generate_sequence(NightSequenceConfig(width=640, height=480, num_frames=frames, seed=seed))
+
+
 def centre_distance(boxes: np.ndarray, width: int, height: int) -> np.ndarray:
     """Distance of each box centre from the image centre, in image widths."""
     centres = boxes[:, :2] + boxes[:, 2:] / 2
@@ -282,8 +287,7 @@ def main(args) -> int:
     started = time.monotonic()
     try:
         prepare_flight(args.checkpoint, args.backend, args.out)
-        sequence = generate_sequence(NightSequenceConfig(width=640, height=480, num_frames=args.frames,
-                                                         seed=args.seed))
+        sequence = follow_sequence(args.frames, args.seed)
         monitor, flight, bag = run_flight(sequence, args.checkpoint, args.out, args.rate, args.backend, args.gain)
         if bag_report.main([str(bag), "--out", str(args.out / "report")]) != 0:
             raise DemoError(f"the bag report of {bag} failed")

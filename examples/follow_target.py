@@ -29,16 +29,26 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from dptracker_ros.camera_geometry import bearing
 
+GAIN = 1.5       # rad/s of rate per rad of bearing
+MAX_RATE = 1.0   # rad/s per axis
+
 # The newest command is the one that counts.
 COMMAND_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 DIRECTION_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 
 
+def rate_command(azimuth: float, elevation: float, gain: float, max_rate: float) -> tuple[float, float]:
+    """Pan and tilt rates (rad/s) for a target at this bearing (rad): -gain times it, each clipped to max_rate."""
+    def clip(rate: float) -> float:
+        return min(max(rate, -max_rate), max_rate)
+    return clip(-gain * azimuth), clip(-gain * elevation)
+
+
 class FollowTarget(Node):
     def __init__(self):
         super().__init__("follow_target")
-        self.declare_parameter("gain", 1.5, ParameterDescriptor(description="rad/s of rate per rad of bearing"))
-        self.declare_parameter("max_rate", 1.0, ParameterDescriptor(description="rate limit per axis, rad/s"))
+        self.declare_parameter("gain", GAIN, ParameterDescriptor(description="rad/s of rate per rad of bearing"))
+        self.declare_parameter("max_rate", MAX_RATE, ParameterDescriptor(description="rate limit per axis, rad/s"))
         self.declare_parameter("timeout", 0.5, ParameterDescriptor(
             description="seconds without a direction before commanding zero"))
         self.publisher = self.create_publisher(Vector3Stamped, "/gimbal/rate_cmd", COMMAND_QOS)
@@ -51,8 +61,7 @@ class FollowTarget(Node):
         azimuth, elevation = bearing(msg.vector.x, msg.vector.y, msg.vector.z)
         command = Vector3Stamped()
         command.header.stamp, command.header.frame_id = msg.header.stamp, "gimbal"
-        command.vector.x = min(max(-gain * elevation, -limit), limit)
-        command.vector.z = min(max(-gain * azimuth, -limit), limit)
+        command.vector.z, command.vector.x = rate_command(azimuth, elevation, gain, limit)
         self.publisher.publish(command)
         self._last_direction_at = self.get_clock().now()
 

@@ -3,6 +3,8 @@ model tracks, examples/follow_target.py turns the camera, and the target stays n
 the still camera lets it drift away)."""
 import json
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,6 +13,12 @@ from rosbags.rosbag2 import Reader
 from dptracker_core.synthetic import NightSequenceConfig, generate_sequence
 
 from node_harness import noise_lines, run_process_group
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))   # a tool, not a package
+import replay_follow
+
+# The closed-loop test's flight (see test_the_closed_loop_flight_is_one_the_model_never_loses).
+FLIGHT_SEED = 33
 
 
 def bearing_deg(sequence, box):
@@ -39,14 +47,10 @@ def test_gimbal_view_turns_the_camera_and_leaves_the_flight_as_it_was():
 @pytest.mark.slow
 def test_closed_loop_keeps_the_target_centred_where_open_loop_does_not(venv_python, tmp_path):
     out = tmp_path / "follow"
-    # A short flight on the torch path, at a rate a busy two-core machine keeps up with. Seed 33, not the
-    # demo's: its target drifts far off a still camera's centre (77 % of frames outside), and the bundled
-    # model holds it throughout (peak score >= 0.33 on every frame, never LOST, in a frame-by-frame replay
-    # of the loop, also with the command one or two frames late and every third frame dropped). On the
-    # demo's seed the track is LOST on 8-10 of the 60 frames, and the head then drifts with the scene, so
-    # the share of centred frames depends on the model's margin and the machine's load, not on the loop.
+    # A short flight on the torch path, at a rate a busy two-core machine keeps up with, of a seed whose
+    # target drifts far off a still camera's centre and that the bundled model never loses (the test below).
     result = run_process_group([venv_python.with_name("dptracker-demo"), "--follow", "--frames", "60", "--rate", "5",
-                                "--seed", "33", "--backend", "torch", "--out", out], timeout=300)
+                                "--seed", str(FLIGHT_SEED), "--backend", "torch", "--out", out], timeout=300)
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
     assert "=== DPTracker follow demo summary ===" in result.stdout
     assert noise_lines(result.stdout + result.stderr) == []
@@ -63,3 +67,19 @@ def test_closed_loop_keeps_the_target_centred_where_open_loop_does_not(venv_pyth
     for key in ("distance_plot", "bearing_plot", "cle_plot"):
         with open(summary[key], "rb") as plot:
             assert plot.read(8) == b"\x89PNG\r\n\x1a\n", key
+
+
+@pytest.mark.slow
+def test_the_closed_loop_flight_is_one_the_model_never_loses(capsys):
+    # Not the demo's seed: at 5 Hz on torch its first 60 frames are LOST on 8-12 frames, in which the head
+    # gets no command and the target drifts, so the share of centred frames would depend on the machine's
+    # load and numerics, not on the loop. Replayed frame by frame (tools/replay_follow.py) with the command
+    # on time, a frame late, and two late with every third frame dropped, FLIGHT_SEED's peak score stays
+    # above the tracker's LOST threshold (0.25) on every frame; with new weights, pick a seed that passes.
+    assert replay_follow.main([str(FLIGHT_SEED), "--frames", "60", "--rate", "5"]) == 0
+    runs = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [(r["late_frames"], r["drop_every"]) for r in runs] == list(replay_follow.TIMINGS)
+    for run in runs:
+        assert run["lost_frames"] == 0 and run["lowest_score"] > 0.25, run
+        assert run["closed_loop_within"] == 1.0 and run["open_loop_within"] < 0.5, run
+        assert run["largest_pan"] > 0.05 and run["largest_tilt"] > 0.05, run
