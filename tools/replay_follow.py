@@ -49,14 +49,14 @@ def replay(sequence: NightSequence, tracker: Tracker, controller, rate: float, l
     period, stale_after = 1.0 / rate, follow.COMMAND_TIMEOUT_S * rate
     pan = tilt = 0.0
     commands = {}          # frame index a command answers -> (pan rate, tilt rate)
-    newest = None          # (answered frame, rates) the head acts on
+    newest = None          # (frame before which it arrived, rates): the command the head acts on
     boxes, angles, scores, lost = [], [], [], 0
     for index in range(len(sequence)):
         if index:
             arrived = index - 1 - late
             if arrived in commands:
-                newest = (arrived, commands[arrived])
-            if newest is not None and index - 1 - newest[0] <= stale_after:
+                newest = (index, commands[arrived])
+            if newest is not None and index - newest[0] <= stale_after:   # its age, in frame intervals
                 pan, tilt = pan + newest[1][0] * period, tilt + newest[1][1] * period
         view = sequence.gimbal_view(pan, tilt)
         image = sequence.frame(index, view)
@@ -91,10 +91,10 @@ def main(argv=None) -> int:
     parser.add_argument("--checkpoint", type=Path, default=bundled_checkpoint("t"))
     args = parser.parse_args(argv)
     controller = load_controller()
+    tracker = Tracker.from_checkpoint(args.checkpoint, backend="torch", precision="fp32")   # initialize() starts afresh
     for seed in args.seeds:
         sequence = follow.follow_sequence(args.frames, seed)
         for late, drop_every in TIMINGS:
-            tracker = Tracker.from_checkpoint(args.checkpoint, backend="torch", precision="fp32")
             print(json.dumps({"seed": seed, **replay(sequence, tracker, controller, args.rate, late, drop_every)}),
                   flush=True)
     return 0
