@@ -50,10 +50,14 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         result = trainer.run()
-    finally:
+    except BaseException:
         trainer.close()
+        raise
     if trainer.env.main:
         print(json.dumps(result))
+    if trainer.env.distributed:
+        trainer.leave_distributed_run()
+    trainer.close()
     return 0
 
 

@@ -44,6 +44,7 @@ import random
 import shutil
 import sys
 import time
+import typing
 from contextlib import nullcontext
 from pathlib import Path
 
@@ -639,6 +640,15 @@ class Trainer:
     def close(self) -> None:
         if self.env.distributed and dist.is_initialized():
             dist.destroy_process_group()
+
+    def leave_distributed_run(self) -> typing.NoReturn:
+        """End a finished torchrun worker: wait for every rank, then exit at once (status 0) without
+        the interpreter's teardown, in which gloo's threads can abort a process whose run has
+        completed (std::terminate on a joinable thread, now and then on a loaded machine)."""
+        dist.barrier()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
 
 
 def export_inference_weights(checkpoint: str | os.PathLike | list, output: str | os.PathLike, variant: str = "t",
