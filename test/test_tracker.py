@@ -281,3 +281,53 @@ def test_template_update_crops_the_template_again_at_confident_boxes(reference_f
     torch.testing.assert_close(crops[3], tracker.network_input(expected.patch))
     with pytest.raises(ValueError, match="template_update_interval"):
         TrackerConfig(template_update_interval=-1)
+
+
+def _textured(height: int, width: int, seed: int) -> np.ndarray:
+    noise = np.random.default_rng(seed).integers(0, 256, (height // 4, width // 4, 3), dtype=np.uint8)
+    return cv2.resize(noise, (width, height), interpolation=cv2.INTER_LINEAR)
+
+
+def test_appearance_prior_scores_the_cell_where_the_template_lies():
+    from dptracker_core.tracker.appearance import AppearancePrior
+
+    crop = _textured(256, 256, 3)
+    prior = AppearancePrior(crop, (150, 60, 40, 30))           # centred at (170, 75): cell (4, 10)
+    scores = prior.cell_scores(crop, (40, 30), 16)
+    assert scores.shape == (1, 1, 16, 16)
+    assert np.unravel_index(int(scores.argmax()), (16, 16)) == (4, 10)
+    assert float(scores.max()) == pytest.approx(1.0, abs=1e-3)
+    assert float(scores.flatten().sort().values[-3]) < 0.9      # elsewhere it does not match
+    flat = AppearancePrior(np.full((64, 64, 3), 90, np.uint8), (10, 10, 20, 20))
+    assert torch.equal(flat.cell_scores(crop, (40, 30), 16), torch.zeros(1, 1, 16, 16))
+    with pytest.raises(ValueError, match="no pixels"):
+        AppearancePrior(crop, (300, 300, 10, 10))
+
+
+def test_appearance_weight_chooses_the_peak_where_the_first_frames_target_matches():
+    from dptracker_core.crop import sample_target
+    from dptracker_core.tracker.appearance import AppearancePrior
+
+    # A photograph-like frame, then the same frame moved as a camera pan moves it.
+    first = _textured(360, 480, 7)
+    moved = np.roll(first, (18, 30), axis=(0, 1))
+    box = [200.0, 150.0, 48.0, 40.0]
+    model = reference_model("t")
+    official = Tracker(model)
+    official.initialize(first, box)
+    crop = sample_target(moved, box, official.config.search_factor, official.config.search_size)
+    peak = official.backend.predict(official._template, official.network_input(crop.patch), official._ce_mask,
+                                    official.window)
+    hann_scores = (official.window * peak.score_map).flatten()
+    size_in_crop = (box[2] * crop.resize_factor, box[3] * crop.resize_factor)
+    match = AppearancePrior(first, box).cell_scores(crop.patch, size_in_crop, 16)
+    target_cell = int(match.argmax())
+    assert target_cell != int(hann_scores.argmax())          # the (untrained) network looks elsewhere
+    assert official.track(moved).score == pytest.approx(float(hann_scores.max()))
+    prior = Tracker(model, config=TrackerConfig(appearance_weight=40.0))
+    prior.initialize(first, box)
+    # The peak is read at the matching cell; its score is still the network's windowed score there.
+    assert prior.track(moved).score == pytest.approx(float(hann_scores[target_cell]))
+    assert Tracker(model, config=TrackerConfig(appearance_weight=0.0))._appearance is None
+    with pytest.raises(ValueError, match="appearance_weight"):
+        TrackerConfig(appearance_weight=-1.0)

@@ -6,7 +6,8 @@ factor 4 (256 px) around the previous box; the score map is multiplied by a
 centred Hann window, the box read at its peak, mapped back and clipped with a
 10 px margin. With ``TrackerConfig``'s defaults nothing here changes those boxes; the options
 that do (recovery, size damping, SiamRPN's scale penalty and score-weighted size rate, the
-window's power, template update) are off unless set, or stored with the weights.
+window's power, template update, the appearance prior) are off unless set, or stored with the
+weights.
 """
 from __future__ import annotations
 
@@ -24,9 +25,10 @@ import cv2
 import numpy as np
 import torch
 
-from ..crop import normalize, sample_target
+from ..crop import Crop, normalize, sample_target
 from ..model import CheckpointError, DPTracker, build_model, load_checkpoint, read_checkpoint
 from ..model.config import PATCH_SIZE, SEARCH_FACTOR, SEARCH_SIZE, TEMPLATE_FACTOR, TEMPLATE_SIZE
+from .appearance import AppearancePrior
 from .backends import InferenceBackend, TorchBackend
 from .paths import AUTO, InferencePath, choose_path, inference_threads
 from .postprocess import clip_box, damp_size, hann_window, map_box_back, size_change_penalty
@@ -84,6 +86,11 @@ class TrackerConfig:
     # thing), so that a target whose look changes (night lighting, a person walking) stays matched.
     template_update_interval: int = 0
     template_update_score: float = 0.5
+    # 0 = the official peak. Otherwise the window that picks the peak is also multiplied by
+    # exp(weight * c), c in [-1, 1] the first frame's target matched against each score-map cell
+    # (``appearance.AppearancePrior``), for targets the network's scores hardly tell from their
+    # surroundings. The box is still the network's, read at the chosen cell.
+    appearance_weight: float = 0.0
 
     def __post_init__(self):
         if not 0.0 < self.size_update_rate <= 1.0:
@@ -94,6 +101,8 @@ class TrackerConfig:
             raise ValueError(f"window_power must be >= 0, got {self.window_power}")
         if self.template_update_interval < 0:
             raise ValueError(f"template_update_interval must be >= 0, got {self.template_update_interval}")
+        if not 0.0 <= self.appearance_weight < 50.0:
+            raise ValueError(f"appearance_weight must be in [0, 50), got {self.appearance_weight}")
 
 
 # The checkpoint entry with the tracker settings its weights were validated with ({field: value}).
@@ -121,7 +130,7 @@ def stored_tracker_config(path: str | os.PathLike, **overrides) -> TrackerConfig
 class TrackTiming(typing.NamedTuple):
     """Where one ``track()`` spent its time, seconds."""
 
-    crop_s: float      # crop, colour order and normalisation of the search region
+    crop_s: float      # crop, colour order and normalisation of the search region, appearance prior
     network_s: float   # the backend's forward pass
     box_s: float       # window, peak box mapped back, clipping, state, template update
 
@@ -215,6 +224,7 @@ class Tracker:
         self.path = InferencePath(self.backend.name, self.backend.precision, "as constructed")
         self._template = None
         self._template_input = None   # the normalised template crop, for a backend adopted mid-track
+        self._appearance: AppearancePrior | None = None
         self._ce_mask = None
         self.prepared: PreparedBackend | None = None
         self.timing: TrackTiming | None = None     # of the last track()
@@ -305,6 +315,7 @@ class Tracker:
         self._check_image(image, color)
         box = _check_box(box, image.shape[1], image.shape[0])
         self._set_template(image, box, color)
+        self._appearance = AppearancePrior(image, box) if self.config.appearance_weight > 0 else None
         self._ce_mask = self.backend.ce_template_mask()
         self._image_shape = image.shape
         self.state = list(box)
@@ -330,14 +341,17 @@ class Tracker:
         started = time.perf_counter()
         crop = sample_target(image, self.state, self._search_factor(), self.config.search_size)
         search = self.network_input(crop.patch, color)
+        window = self._peak_window(crop)
         cropped = time.perf_counter()
-        peak = self.backend.predict(self._template, search, self._ce_mask, self.window)
+        peak = self.backend.predict(self._template, search, self._ce_mask, window)
         predicted = time.perf_counter()
-        response = self.window * peak.score_map
+        chosen = int((window * peak.score_map).argmax())
         pred_box = (peak.box.view(-1, 4).mean(dim=0) * self.config.search_size / crop.resize_factor).tolist()
         box = map_box_back(self.state, pred_box, self.config.search_size, crop.resize_factor)
-        score = float(response.max())
-        rate = self._size_rate(box, peak.score_map, response)
+        # The score is the Hann-windowed network score at the chosen cell (the official peak score
+        # without a prior), so that LOST means the same with one.
+        score = float((self.window * peak.score_map).flatten()[chosen])
+        rate = self._size_rate(box, peak.score_map, chosen)
         if rate < 1.0:
             box = damp_size(self.state, box, rate)
         self.state = clip_box(box, height, width, margin=self.config.clip_margin)
@@ -346,15 +360,23 @@ class Tracker:
         self.timing = TrackTiming(cropped - started, predicted - cropped, time.perf_counter() - predicted)
         return TrackResult(tuple(self.state), score, self.track_state)
 
-    def _size_rate(self, box: Sequence[float], score_map: torch.Tensor, response: torch.Tensor) -> float:
+    def _peak_window(self, crop: Crop) -> torch.Tensor:
+        """The window the peak is chosen through: the Hann window, times the appearance prior."""
+        if self._appearance is None:
+            return self.window
+        box_size = (self.state[2] * crop.resize_factor, self.state[3] * crop.resize_factor)
+        match = self._appearance.cell_scores(crop.patch, box_size, self.window.shape[-1])
+        return self.window * torch.exp(self.config.appearance_weight * match)
+
+    def _size_rate(self, box: Sequence[float], score_map: torch.Tensor, chosen: int) -> float:
         """How far this frame's size moves to the network's (``TrackerConfig``'s size fields); the
-        score is the network's, unwindowed, at the peak of the windowed ``response``."""
+        score is the network's, unwindowed, at the ``chosen`` cell."""
         config = self.config
         rate = config.size_update_rate
         if config.scale_penalty > 0.0:
             rate *= size_change_penalty(self.state, box, config.scale_penalty)
         if config.size_rate_by_score:
-            rate *= float(score_map.flatten()[response.argmax()])
+            rate *= float(score_map.flatten()[chosen])
         return rate
 
     def _maybe_update_template(self, image: np.ndarray, score: float, color: str) -> None:

@@ -1,0 +1,57 @@
+"""A template-matching prior on the score map, not part of the official tracker.
+
+The network's centre scores are weak on targets that differ from their surroundings only in texture
+(a patch of a photograph moving with the camera), where a correlation tracker such as CSRT holds on.
+``AppearancePrior`` keeps the first frame's target in grey levels and, each frame, matches it
+(OpenCV's normalised cross-correlation) against the search crop at the crop's scale of the tracked
+box; the best match within each score-map cell multiplies the window that picks the peak. The
+network still gives the box: the prior only helps choose the cell it is read at.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import cv2
+import numpy as np
+import torch
+
+# A template smaller than this (crop pixels a side) matches anything.
+MIN_TEMPLATE_SIDE = 4
+
+
+def _grey(image: np.ndarray) -> np.ndarray:
+    # The channel order does not matter for the match, only that template and crop share it.
+    return cv2.cvtColor(image, cv2.COLOR_RGB2GRAY).astype(np.float32)
+
+
+class AppearancePrior:
+    """The target's first-frame look, matched against each search crop."""
+
+    def __init__(self, image: np.ndarray, box: Sequence[float]):
+        x, y, w, h = box
+        height, width = image.shape[:2]
+        x1, y1 = max(0, math.floor(x)), max(0, math.floor(y))
+        x2, y2 = min(width, math.ceil(x + w)), min(height, math.ceil(y + h))
+        if x2 - x1 < 1 or y2 - y1 < 1:
+            raise ValueError(f"box {list(box)} has no pixels on the {width}x{height} image")
+        self.template = _grey(image[y1:y2, x1:x2])
+
+    def cell_scores(self, crop: np.ndarray, box_size: tuple[float, float], grid: int) -> torch.Tensor:
+        """(1, 1, grid, grid): for each cell of the crop's score map, the best correlation in [-1, 1]
+        of the template, resized to ``box_size`` (crop pixels), centred in that cell; 0 everywhere
+        when the template cannot be matched at that size."""
+        side = crop.shape[0]
+        tw = min(side, max(MIN_TEMPLATE_SIDE, round(box_size[0])))
+        th = min(side, max(MIN_TEMPLATE_SIDE, round(box_size[1])))
+        template = cv2.resize(self.template, (tw, th), interpolation=cv2.INTER_AREA)
+        if tw == side or th == side or float(template.std()) < 1e-3:
+            return torch.zeros(1, 1, grid, grid)
+        match = cv2.matchTemplate(_grey(crop), template, cv2.TM_CCOEFF_NORMED)
+        # match[r, c] is the template centred at (c + tw/2, r + th/2); spread onto the crop's pixels.
+        centred = np.full((side, side), -1.0, dtype=np.float32)
+        top, left = th // 2, tw // 2
+        centred[top:top + match.shape[0], left:left + match.shape[1]] = np.nan_to_num(match, nan=-1.0)
+        cell = side // grid
+        best = centred[:cell * grid, :cell * grid].reshape(grid, cell, grid, cell).max(axis=(1, 3))
+        return torch.from_numpy(np.clip(best, -1.0, 1.0)).view(1, 1, grid, grid)
