@@ -298,6 +298,12 @@ def test_appearance_prior_scores_the_cell_where_the_template_lies():
     assert np.unravel_index(int(scores.argmax()), (16, 16)) == (4, 10)
     assert float(scores.max()) == pytest.approx(1.0, abs=1e-3)
     assert float(scores.flatten().sort().values[-3]) < 0.9      # elsewhere it does not match
+    # The scale search: the same scene 10 % larger (as a camera zooming in gives it) matches a larger box.
+    zoomed = cv2.resize(crop, None, fx=1.1, fy=1.1, interpolation=cv2.INTER_LINEAR)
+    centre = (170 * 1.1, 75 * 1.1)
+    assert prior.best_scale(zoomed, centre, (40, 30), (1 / 1.05, 1.0, 1.05)) == 1.05
+    assert prior.best_scale(crop, (170, 75), (44, 33), (1 / 1.05, 1.0, 1.05)) == pytest.approx(1 / 1.05)
+    assert prior.best_scale(crop, (170, 75), (40, 30), (1 / 1.05, 1.0, 1.05)) == 1.0
     flat = AppearancePrior(np.full((64, 64, 3), 90, np.uint8), (10, 10, 20, 20))
     assert torch.equal(flat.cell_scores(crop, (40, 30), 16), torch.zeros(1, 1, 16, 16))
     with pytest.raises(ValueError, match="no pixels"):
@@ -331,3 +337,26 @@ def test_appearance_weight_chooses_the_peak_where_the_first_frames_target_matche
     assert Tracker(model, config=TrackerConfig(appearance_weight=0.0))._appearance is None
     with pytest.raises(ValueError, match="appearance_weight"):
         TrackerConfig(appearance_weight=-1.0)
+
+
+def test_appearance_scale_step_scales_the_box_to_the_size_the_template_matches():
+    # The scene zooms in by 8 % while the (untrained) network's size is damped away: only the scale
+    # search can follow, one step per frame.
+    first = _textured(360, 480, 11)
+    box = [200.0, 150.0, 48.0, 40.0]
+    centre = (box[0] + box[2] / 2, box[1] + box[3] / 2)
+    zoom = cv2.getRotationMatrix2D(centre, 0.0, 1.08)
+    zoomed = cv2.warpAffine(first, zoom, (480, 360), flags=cv2.INTER_LINEAR)
+    model = reference_model("t")
+    sizes = {}
+    for step in (0.0, 0.04):
+        tracker = Tracker(model, config=TrackerConfig(appearance_weight=3.0, size_update_rate=0.001,
+                                                      appearance_scale_step=step))
+        tracker.initialize(first, box)
+        sizes[step] = [tracker.track(zoomed).box[2] / box[2] for _ in range(3)]
+    assert sizes[0.0] == pytest.approx([1.0] * 3, abs=0.01)
+    assert sizes[0.04][0] == pytest.approx(1.04, abs=0.01)      # one step up
+    assert sizes[0.04][1] == pytest.approx(1.04 ** 2, abs=0.01)  # then the one closest to 1.08
+    assert abs(sizes[0.04][2] - 1.08) < 0.05
+    with pytest.raises(ValueError, match="appearance_scale_step"):
+        TrackerConfig(appearance_scale_step=1.0)

@@ -25,6 +25,12 @@ def _grey(image: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(image, cv2.COLOR_RGB2GRAY).astype(np.float32)
 
 
+def _resized(template: np.ndarray, size: tuple[float, float], limit: int) -> np.ndarray:
+    width = min(limit, max(MIN_TEMPLATE_SIDE, round(size[0])))
+    height = min(limit, max(MIN_TEMPLATE_SIDE, round(size[1])))
+    return cv2.resize(template, (width, height), interpolation=cv2.INTER_AREA)
+
+
 class AppearancePrior:
     """The target's first-frame look, matched against each search crop."""
 
@@ -42,9 +48,8 @@ class AppearancePrior:
         of the template, resized to ``box_size`` (crop pixels), centred in that cell; 0 everywhere
         when the template cannot be matched at that size."""
         side = crop.shape[0]
-        tw = min(side, max(MIN_TEMPLATE_SIDE, round(box_size[0])))
-        th = min(side, max(MIN_TEMPLATE_SIDE, round(box_size[1])))
-        template = cv2.resize(self.template, (tw, th), interpolation=cv2.INTER_AREA)
+        template = _resized(self.template, box_size, side)
+        th, tw = template.shape
         if tw == side or th == side or float(template.std()) < 1e-3:
             return torch.zeros(1, 1, grid, grid)
         match = cv2.matchTemplate(_grey(crop), template, cv2.TM_CCOEFF_NORMED)
@@ -55,3 +60,23 @@ class AppearancePrior:
         cell = side // grid
         best = centred[:cell * grid, :cell * grid].reshape(grid, cell, grid, cell).max(axis=(1, 3))
         return torch.from_numpy(np.clip(best, -1.0, 1.0)).view(1, 1, grid, grid)
+
+    def best_scale(self, crop: np.ndarray, centre: tuple[float, float], box_size: tuple[float, float],
+                   scales: tuple[float, ...], reach: int = 4) -> float:
+        """Of ``scales``, the one at which the template, resized to ``box_size`` times it (crop pixels),
+        matches the crop best within ``reach`` pixels of ``centre``; 1 when none can be matched."""
+        grey = _grey(crop)
+        side = grey.shape[0]
+        best, best_scale = -np.inf, 1.0
+        for scale in scales:
+            template = _resized(self.template, (box_size[0] * scale, box_size[1] * scale), side)
+            th, tw = template.shape
+            x1 = max(0, round(centre[0] - tw / 2) - reach)
+            y1 = max(0, round(centre[1] - th / 2) - reach)
+            region = grey[y1:min(side, y1 + th + 2 * reach), x1:min(side, x1 + tw + 2 * reach)]
+            if region.shape[0] < th or region.shape[1] < tw or float(template.std()) < 1e-3:
+                continue
+            match = float(np.nan_to_num(cv2.matchTemplate(region, template, cv2.TM_CCOEFF_NORMED), nan=-1.0).max())
+            if match > best:
+                best, best_scale = match, scale
+        return best_scale

@@ -91,6 +91,10 @@ class TrackerConfig:
     # (``appearance.AppearancePrior``), for targets the network's scores hardly tell from their
     # surroundings. The box is still the network's, read at the chosen cell.
     appearance_weight: float = 0.0
+    # 0 = the size stays the network's (damped as above). Otherwise, with the prior on, each frame the
+    # box is also scaled by 1/(1+step), 1 or 1+step, whichever the first frame's target matches best
+    # at the box (a scale search as DSST's), for weights whose size drifts on rigid targets.
+    appearance_scale_step: float = 0.0
 
     def __post_init__(self):
         if not 0.0 < self.size_update_rate <= 1.0:
@@ -103,6 +107,8 @@ class TrackerConfig:
             raise ValueError(f"template_update_interval must be >= 0, got {self.template_update_interval}")
         if not 0.0 <= self.appearance_weight < 50.0:
             raise ValueError(f"appearance_weight must be in [0, 50), got {self.appearance_weight}")
+        if not 0.0 <= self.appearance_scale_step < 1.0:
+            raise ValueError(f"appearance_scale_step must be in [0, 1), got {self.appearance_scale_step}")
 
 
 # The checkpoint entry with the tracker settings its weights were validated with ({field: value}).
@@ -354,6 +360,8 @@ class Tracker:
         rate = self._size_rate(box, peak.score_map, chosen)
         if rate < 1.0:
             box = damp_size(self.state, box, rate)
+        if self._appearance is not None and self.config.appearance_scale_step > 0.0:
+            box = self._rescaled_by_appearance(box, crop)
         self.state = clip_box(box, height, width, margin=self.config.clip_margin)
         self._update_state(score)
         self._maybe_update_template(image, score, color)
@@ -367,6 +375,16 @@ class Tracker:
         box_size = (self.state[2] * crop.resize_factor, self.state[3] * crop.resize_factor)
         match = self._appearance.cell_scores(crop.patch, box_size, self.window.shape[-1])
         return self.window * torch.exp(self.config.appearance_weight * match)
+
+    def _rescaled_by_appearance(self, box: Sequence[float], crop: Crop) -> list[float]:
+        """``box`` scaled about its centre by the step the appearance prior's template matches best."""
+        step = 1.0 + self.config.appearance_scale_step
+        factor = crop.resize_factor
+        centre = ((box[0] + 0.5 * box[2] - crop.x1) * factor, (box[1] + 0.5 * box[3] - crop.y1) * factor)
+        scale = self._appearance.best_scale(crop.patch, centre, (box[2] * factor, box[3] * factor),
+                                            (1.0 / step, 1.0, step))
+        width, height = box[2] * scale, box[3] * scale
+        return [box[0] + 0.5 * (box[2] - width), box[1] + 0.5 * (box[3] - height), width, height]
 
     def _size_rate(self, box: Sequence[float], score_map: torch.Tensor, chosen: int) -> float:
         """How far this frame's size moves to the network's (``TrackerConfig``'s size fields); the
