@@ -73,7 +73,7 @@ def test_closed_loop_keeps_the_target_centred_where_open_loop_does_not(venv_pyth
 
 @pytest.mark.slow
 def test_the_closed_loop_flight_is_one_the_model_never_loses(capsys):
-    # Not the demo's seed: at 5 Hz on torch its first 60 frames are LOST on 6-12 frames, in which the head
+    # Not the demo's seed: at 5 Hz on torch its first 60 frames are LOST on 9-13 frames, in which the head
     # gets no command and the target drifts, so the share of centred frames would depend on the machine's
     # load and numerics, not on the loop. Replayed frame by frame (tools/replay_follow.py) with the command
     # on time, a frame late, and two late with every third frame dropped, FLIGHT_SEED's peak score stays

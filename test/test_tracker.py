@@ -313,6 +313,7 @@ def test_appearance_prior_scores_the_cell_where_the_template_lies():
 def test_appearance_weight_chooses_the_peak_where_the_first_frames_target_matches():
     from dptracker_core.crop import sample_target
     from dptracker_core.tracker.appearance import AppearancePrior
+    from dptracker_core.tracker.postprocess import clip_box, map_box_back
 
     # A photograph-like frame, then the same frame moved as a camera pan moves it.
     first = _textured(360, 480, 7)
@@ -322,18 +323,24 @@ def test_appearance_weight_chooses_the_peak_where_the_first_frames_target_matche
     official = Tracker(model)
     official.initialize(first, box)
     crop = sample_target(moved, box, official.config.search_factor, official.config.search_size)
-    peak = official.backend.predict(official._template, official.network_input(crop.patch), official._ce_mask,
-                                    official.window)
+    search = official.network_input(crop.patch)
+    peak = official.backend.predict(official._template, search, official._ce_mask, official.window)
     hann_scores = (official.window * peak.score_map).flatten()
     size_in_crop = (box[2] * crop.resize_factor, box[3] * crop.resize_factor)
-    match = AppearancePrior(first, box).cell_scores(crop.patch, size_in_crop, 16)
-    target_cell = int(match.argmax())
+    target_cell = int(AppearancePrior(first, box).cell_scores(crop.patch, size_in_crop, 16).argmax())
     assert target_cell != int(hann_scores.argmax())          # the (untrained) network looks elsewhere
-    assert official.track(moved).score == pytest.approx(float(hann_scores.max()))
+    # The network's box read at the matching cell (a window that is 1 there and 0 elsewhere).
+    only_target = torch.zeros_like(official.window).flatten()
+    only_target[target_cell] = 1.0
+    at_target = official.backend.predict(official._template, search, official._ce_mask, only_target.view(1, 1, 16, 16))
+    pred_box = (at_target.box.view(-1, 4).mean(dim=0) * 256 / crop.resize_factor).tolist()
+    expected = clip_box(map_box_back(box, pred_box, 256, crop.resize_factor), 360, 480)
     prior = Tracker(model, config=TrackerConfig(appearance_weight=40.0))
     prior.initialize(first, box)
-    # The peak is read at the matching cell; its score is still the network's windowed score there.
-    assert prior.track(moved).score == pytest.approx(float(hann_scores[target_cell]))
+    result = prior.track(moved)
+    np.testing.assert_allclose(result.box, expected, atol=1e-4)
+    assert not np.allclose(official.track(moved).box, expected, atol=1.0)
+    assert result.score == pytest.approx(float(hann_scores.max()))   # the official peak's score
     assert Tracker(model, config=TrackerConfig(appearance_weight=0.0))._appearance is None
     with pytest.raises(ValueError, match="appearance_weight"):
         TrackerConfig(appearance_weight=-1.0)

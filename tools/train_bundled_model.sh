@@ -6,7 +6,7 @@
 #   3. full training on real photographs/cut-outs + the synthetic city (config/train_bundled.yaml,
 #      time-boxed, resumable: rerun this script to continue after an interruption);
 #   4. the fp16 export without the training-only MINE network, with the tracker settings chosen on the
-#      validation sets (size_update_rate 0.1, appearance_weight 3, appearance_scale_step 0.03:
+#      validation sets (size_update_rate 0.1, appearance_weight 3:
 #      tools/eval_bundled_model.py --validation, docs/model-card.md).
 # CPU threads: TRAIN_THREADS (default 1, as the shipped model was trained).
 set -euo pipefail
@@ -25,5 +25,5 @@ if [ ! -f "$START" ]; then
 fi
 .venv/bin/python -m dptracker_core.train.cli --config config/train_bundled.yaml --output "$OUT" --resume auto \
     --root real_scenes="$IMAGES" model.pretrained="$START" train.num_threads="${TRAIN_THREADS:-1}"
-.venv/bin/python -c "import sys; from dptracker_core.train.trainer import export_inference_weights as e; print(e(*sys.argv[1:], variant='t', tracker={'size_update_rate': 0.1, 'appearance_weight': 3.0, 'appearance_scale_step': 0.03}))" \
+.venv/bin/python -c "import sys; from dptracker_core.train.trainer import export_inference_weights as e; print(e(*sys.argv[1:], variant='t', tracker={'size_update_rate': 0.1, 'appearance_weight': 3.0}))" \
     "$OUT/checkpoints/last.pth.tar" dptracker_core/assets/dptracker_t_bundled.pth

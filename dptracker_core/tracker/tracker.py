@@ -89,7 +89,8 @@ class TrackerConfig:
     # 0 = the official peak. Otherwise the window that picks the peak is also multiplied by
     # exp(weight * c), c in [-1, 1] the first frame's target matched against each score-map cell
     # (``appearance.AppearancePrior``), for targets the network's scores hardly tell from their
-    # surroundings. The box is still the network's, read at the chosen cell.
+    # surroundings. The box is still the network's, read at the chosen cell; the score stays the
+    # official peak's.
     appearance_weight: float = 0.0
     # 0 = the size stays the network's (damped as above). Otherwise, with the prior on, each frame the
     # box is also scaled by 1/(1+step), 1 or 1+step, whichever the first frame's target matches best
@@ -354,9 +355,9 @@ class Tracker:
         chosen = int((window * peak.score_map).argmax())
         pred_box = (peak.box.view(-1, 4).mean(dim=0) * self.config.search_size / crop.resize_factor).tolist()
         box = map_box_back(self.state, pred_box, self.config.search_size, crop.resize_factor)
-        # The score is the Hann-windowed network score at the chosen cell (the official peak score
-        # without a prior), so that LOST means the same with one.
-        score = float((self.window * peak.score_map).flatten()[chosen])
+        # The official peak score, with or without the prior: LOST still means the network found
+        # nothing it is sure of, not that the prior preferred another cell.
+        score = float((self.window * peak.score_map).max())
         rate = self._size_rate(box, peak.score_map, chosen)
         if rate < 1.0:
             box = damp_size(self.state, box, rate)
