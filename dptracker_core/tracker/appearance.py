@@ -5,7 +5,8 @@ The network's centre scores are weak on targets that differ from their surroundi
 ``AppearancePrior`` keeps the first frame's target in grey levels and, each frame, matches it
 (OpenCV's normalised cross-correlation) against the search crop at the crop's scale of the tracked
 box; the best match within each score-map cell multiplies the window that picks the peak. The
-network still gives the box: the prior only helps choose the cell it is read at.
+network still gives the box: the prior only helps choose the cell it is read at. ``best_scale`` uses
+the same template for an optional scale search at the chosen box.
 """
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ import cv2
 import numpy as np
 import torch
 
-# A template smaller than this (crop pixels a side) matches anything.
+# Templates are never resized below this many crop pixels a side: smaller ones match anything.
 MIN_TEMPLATE_SIDE = 4
 
 
