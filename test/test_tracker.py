@@ -289,17 +289,18 @@ def _textured(height: int, width: int, seed: int) -> np.ndarray:
 
 
 def test_appearance_prior_scores_the_cell_where_the_template_lies():
-    from dptracker_core.tracker.appearance import AppearancePrior
+    from dptracker_core.tracker.appearance import AppearancePrior, grey_levels
 
-    crop = _textured(256, 256, 3)
-    prior = AppearancePrior(crop, (150, 60, 40, 30))           # centred at (170, 75): cell (4, 10)
+    image = _textured(256, 256, 3)
+    crop = grey_levels(image)
+    prior = AppearancePrior(image, (150, 60, 40, 30))          # centred at (170, 75): cell (4, 10)
     scores = prior.cell_scores(crop, (40, 30), 16)
     assert scores.shape == (1, 1, 16, 16)
     assert np.unravel_index(int(scores.argmax()), (16, 16)) == (4, 10)
     assert float(scores.max()) == pytest.approx(1.0, abs=1e-3)
     assert float(scores.flatten().sort().values[-3]) < 0.9      # elsewhere it does not match
     # The scale search: the same scene 10 % larger (as a camera zooming in gives it) matches a larger box.
-    zoomed = cv2.resize(crop, None, fx=1.1, fy=1.1, interpolation=cv2.INTER_LINEAR)
+    zoomed = grey_levels(cv2.resize(image, None, fx=1.1, fy=1.1, interpolation=cv2.INTER_LINEAR))
     centre = (170 * 1.1, 75 * 1.1)
     assert prior.best_scale(zoomed, centre, (40, 30), (1 / 1.05, 1.0, 1.05)) == 1.05
     assert prior.best_scale(crop, (170, 75), (44, 33), (1 / 1.05, 1.0, 1.05)) == pytest.approx(1 / 1.05)
@@ -307,12 +308,12 @@ def test_appearance_prior_scores_the_cell_where_the_template_lies():
     flat = AppearancePrior(np.full((64, 64, 3), 90, np.uint8), (10, 10, 20, 20))
     assert torch.equal(flat.cell_scores(crop, (40, 30), 16), torch.zeros(1, 1, 16, 16))
     with pytest.raises(ValueError, match="no pixels"):
-        AppearancePrior(crop, (300, 300, 10, 10))
+        AppearancePrior(image, (300, 300, 10, 10))
 
 
 def test_appearance_weight_chooses_the_peak_where_the_first_frames_target_matches():
     from dptracker_core.crop import sample_target
-    from dptracker_core.tracker.appearance import AppearancePrior
+    from dptracker_core.tracker.appearance import AppearancePrior, grey_levels
     from dptracker_core.tracker.postprocess import clip_box, map_box_back
 
     # A photograph-like frame, then the same frame moved as a camera pan moves it.
@@ -327,7 +328,7 @@ def test_appearance_weight_chooses_the_peak_where_the_first_frames_target_matche
     peak = official.backend.predict(official._template, search, official._ce_mask, official.window)
     hann_scores = (official.window * peak.score_map).flatten()
     size_in_crop = (box[2] * crop.resize_factor, box[3] * crop.resize_factor)
-    target_cell = int(AppearancePrior(first, box).cell_scores(crop.patch, size_in_crop, 16).argmax())
+    target_cell = int(AppearancePrior(first, box).cell_scores(grey_levels(crop.patch), size_in_crop, 16).argmax())
     assert target_cell != int(hann_scores.argmax())          # the (untrained) network looks elsewhere
     # The network's box read at the matching cell (a window that is 1 there and 0 elsewhere).
     only_target = torch.zeros_like(official.window).flatten()

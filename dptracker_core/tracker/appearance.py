@@ -21,9 +21,16 @@ import torch
 MIN_TEMPLATE_SIDE = 4
 
 
-def _grey(image: np.ndarray) -> np.ndarray:
-    # The channel order does not matter for the match, only that template and crop share it.
+def grey_levels(image: np.ndarray) -> np.ndarray:
+    """An HxWx3 uint8 image (a frame or a search crop) as the float32 grey levels the prior matches.
+    The channel order does not matter, only that template and crop share it."""
     return cv2.cvtColor(image, cv2.COLOR_RGB2GRAY).astype(np.float32)
+
+
+def _correlation(image: np.ndarray, template: np.ndarray) -> np.ndarray:
+    """Normalised cross-correlation of ``template`` at every position in ``image``; -1 where either
+    is flat (OpenCV gives NaN there)."""
+    return np.nan_to_num(cv2.matchTemplate(image, template, cv2.TM_CCOEFF_NORMED), nan=-1.0)
 
 
 def _resized(template: np.ndarray, size: tuple[float, float], limit: int) -> np.ndarray:
@@ -42,22 +49,23 @@ class AppearancePrior:
         x2, y2 = min(width, math.ceil(x + w)), min(height, math.ceil(y + h))
         if x2 - x1 < 1 or y2 - y1 < 1:
             raise ValueError(f"box {list(box)} has no pixels on the {width}x{height} image")
-        self.template = _grey(image[y1:y2, x1:x2])
+        self.template = grey_levels(image[y1:y2, x1:x2])
 
     def cell_scores(self, crop: np.ndarray, box_size: tuple[float, float], grid: int) -> torch.Tensor:
-        """(1, 1, grid, grid): for each cell of the crop's score map, the best correlation in [-1, 1]
-        of the template, resized to ``box_size`` (crop pixels), centred in that cell; 0 everywhere
-        when the template cannot be matched at that size."""
+        """(1, 1, grid, grid): for each cell of the score map of ``crop`` (a search crop's
+        ``grey_levels``), the best correlation in [-1, 1] of the template, resized to ``box_size``
+        (crop pixels), centred in that cell; 0 everywhere when the template cannot be matched at that
+        size."""
         side = crop.shape[0]
         template = _resized(self.template, box_size, side)
         th, tw = template.shape
         if tw == side or th == side or float(template.std()) < 1e-3:
             return torch.zeros(1, 1, grid, grid)
-        match = cv2.matchTemplate(_grey(crop), template, cv2.TM_CCOEFF_NORMED)
+        match = _correlation(crop, template)
         # match[r, c] is the template centred at (c + tw/2, r + th/2); spread onto the crop's pixels.
         centred = np.full((side, side), -1.0, dtype=np.float32)
         top, left = th // 2, tw // 2
-        centred[top:top + match.shape[0], left:left + match.shape[1]] = np.nan_to_num(match, nan=-1.0)
+        centred[top:top + match.shape[0], left:left + match.shape[1]] = match
         cell = side // grid
         best = centred[:cell * grid, :cell * grid].reshape(grid, cell, grid, cell).max(axis=(1, 3))
         return torch.from_numpy(np.clip(best, -1.0, 1.0)).view(1, 1, grid, grid)
@@ -65,19 +73,19 @@ class AppearancePrior:
     def best_scale(self, crop: np.ndarray, centre: tuple[float, float], box_size: tuple[float, float],
                    scales: tuple[float, ...], reach: int = 4) -> float:
         """Of ``scales``, the one at which the template, resized to ``box_size`` times it (crop pixels),
-        matches the crop best within ``reach`` pixels of ``centre``; 1 when none can be matched."""
-        grey = _grey(crop)
-        side = grey.shape[0]
+        matches ``crop`` (a search crop's ``grey_levels``) best within ``reach`` pixels of ``centre``;
+        1 when none can be matched."""
+        side = crop.shape[0]
         best, best_scale = -np.inf, 1.0
         for scale in scales:
             template = _resized(self.template, (box_size[0] * scale, box_size[1] * scale), side)
             th, tw = template.shape
             x1 = max(0, round(centre[0] - tw / 2) - reach)
             y1 = max(0, round(centre[1] - th / 2) - reach)
-            region = grey[y1:min(side, y1 + th + 2 * reach), x1:min(side, x1 + tw + 2 * reach)]
+            region = crop[y1:min(side, y1 + th + 2 * reach), x1:min(side, x1 + tw + 2 * reach)]
             if region.shape[0] < th or region.shape[1] < tw or float(template.std()) < 1e-3:
                 continue
-            match = float(np.nan_to_num(cv2.matchTemplate(region, template, cv2.TM_CCOEFF_NORMED), nan=-1.0).max())
+            match = float(_correlation(region, template).max())
             if match > best:
                 best, best_scale = match, scale
         return best_scale

@@ -28,7 +28,7 @@ import torch
 from ..crop import Crop, normalize, sample_target
 from ..model import CheckpointError, DPTracker, build_model, load_checkpoint, read_checkpoint
 from ..model.config import PATCH_SIZE, SEARCH_FACTOR, SEARCH_SIZE, TEMPLATE_FACTOR, TEMPLATE_SIZE
-from .appearance import AppearancePrior
+from .appearance import AppearancePrior, grey_levels
 from .backends import InferenceBackend, TorchBackend
 from .paths import AUTO, InferencePath, choose_path, inference_threads
 from .postprocess import clip_box, damp_size, hann_window, map_box_back, size_change_penalty
@@ -348,7 +348,8 @@ class Tracker:
         started = time.perf_counter()
         crop = sample_target(image, self.state, self._search_factor(), self.config.search_size)
         search = self.network_input(crop.patch, color)
-        window = self._peak_window(crop)
+        grey = grey_levels(crop.patch) if self._appearance is not None else None   # for the prior
+        window = self._peak_window(crop, grey)
         cropped = time.perf_counter()
         peak = self.backend.predict(self._template, search, self._ce_mask, window)
         predicted = time.perf_counter()
@@ -362,27 +363,29 @@ class Tracker:
         if rate < 1.0:
             box = damp_size(self.state, box, rate)
         if self._appearance is not None and self.config.appearance_scale_step > 0.0:
-            box = self._rescaled_by_appearance(box, crop)
+            box = self._rescaled_by_appearance(box, crop, grey)
         self.state = clip_box(box, height, width, margin=self.config.clip_margin)
         self._update_state(score)
         self._maybe_update_template(image, score, color)
         self.timing = TrackTiming(cropped - started, predicted - cropped, time.perf_counter() - predicted)
         return TrackResult(tuple(self.state), score, self.track_state)
 
-    def _peak_window(self, crop: Crop) -> torch.Tensor:
-        """The window the peak is chosen through: the Hann window, times the appearance prior."""
+    def _peak_window(self, crop: Crop, grey: np.ndarray | None) -> torch.Tensor:
+        """The window the peak is chosen through: the Hann window, times the appearance prior (matched
+        against ``grey``, the crop's grey levels)."""
         if self._appearance is None:
             return self.window
         box_size = (self.state[2] * crop.resize_factor, self.state[3] * crop.resize_factor)
-        match = self._appearance.cell_scores(crop.patch, box_size, self.window.shape[-1])
+        match = self._appearance.cell_scores(grey, box_size, self.window.shape[-1])
         return self.window * torch.exp(self.config.appearance_weight * match)
 
-    def _rescaled_by_appearance(self, box: Sequence[float], crop: Crop) -> list[float]:
-        """``box`` scaled about its centre by the step the appearance prior's template matches best."""
+    def _rescaled_by_appearance(self, box: Sequence[float], crop: Crop, grey: np.ndarray) -> list[float]:
+        """``box`` scaled about its centre by the step the appearance prior's template matches best in
+        ``grey``, the crop's grey levels."""
         step = 1.0 + self.config.appearance_scale_step
         factor = crop.resize_factor
         centre = ((box[0] + 0.5 * box[2] - crop.x1) * factor, (box[1] + 0.5 * box[3] - crop.y1) * factor)
-        scale = self._appearance.best_scale(crop.patch, centre, (box[2] * factor, box[3] * factor),
+        scale = self._appearance.best_scale(grey, centre, (box[2] * factor, box[3] * factor),
                                             (1.0 / step, 1.0, step))
         width, height = box[2] * scale, box[3] * scale
         return [box[0] + 0.5 * (box[2] - width), box[1] + 0.5 * (box[3] - height), width, height]
