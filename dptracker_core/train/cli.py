@@ -57,7 +57,6 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(result))
     if trainer.env.distributed:
         trainer.leave_distributed_run()
-    trainer.close()
     return 0
 
 
