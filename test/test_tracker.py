@@ -302,9 +302,9 @@ def test_appearance_prior_scores_the_cell_where_the_template_lies():
     # The scale search: the same scene 10 % larger (as a camera zooming in gives it) matches a larger box.
     zoomed = grey_levels(cv2.resize(image, None, fx=1.1, fy=1.1, interpolation=cv2.INTER_LINEAR))
     centre = (170 * 1.1, 75 * 1.1)
-    assert prior.best_scale(zoomed, centre, (40, 30), (1 / 1.05, 1.0, 1.05)) == 1.05
-    assert prior.best_scale(crop, (170, 75), (44, 33), (1 / 1.05, 1.0, 1.05)) == pytest.approx(1 / 1.05)
-    assert prior.best_scale(crop, (170, 75), (40, 30), (1 / 1.05, 1.0, 1.05)) == 1.0
+    assert prior.best_scale(zoomed, centre, (40, 30), (1 / 1.05, 1.0, 1.05))[0] == 1.05
+    assert prior.best_scale(crop, (170, 75), (44, 33), (1 / 1.05, 1.0, 1.05))[0] == pytest.approx(1 / 1.05)
+    assert prior.best_scale(crop, (170, 75), (40, 30), (1 / 1.05, 1.0, 1.05))[0] == 1.0
     flat = AppearancePrior(np.full((64, 64, 3), 90, np.uint8), (10, 10, 20, 20))
     assert torch.equal(flat.cell_scores(crop, (40, 30), 16), torch.zeros(1, 1, 16, 16))
     with pytest.raises(ValueError, match="no pixels"):
@@ -368,3 +368,26 @@ def test_appearance_scale_step_scales_the_box_to_the_size_the_template_matches()
     assert abs(sizes[0.04][2] - 1.08) < 0.05
     with pytest.raises(ValueError, match="appearance_scale_step"):
         TrackerConfig(appearance_scale_step=1.0)
+
+
+def test_appearance_scale_min_match_steps_only_where_the_template_still_matches():
+    # The zoom of the test above, seen through noise: the template still matches, less well.
+    first = _textured(360, 480, 11)
+    box = [200.0, 150.0, 48.0, 40.0]
+    centre = (box[0] + box[2] / 2, box[1] + box[3] / 2)
+    zoomed = cv2.warpAffine(first, cv2.getRotationMatrix2D(centre, 0.0, 1.08), (480, 360), flags=cv2.INTER_LINEAR)
+    noise = np.random.default_rng(3).normal(0.0, 40.0, zoomed.shape)
+    noisy = np.clip(zoomed + noise, 0, 255).astype(np.uint8)
+    model = reference_model("t")
+    sizes = {}
+    for min_match in (-1.0, 0.3, 0.9):
+        tracker = Tracker(model, config=TrackerConfig(appearance_weight=3.0, size_update_rate=0.001,
+                                                      appearance_scale_step=0.04,
+                                                      appearance_scale_min_match=min_match))
+        tracker.initialize(first, box)
+        sizes[min_match] = tracker.track(noisy).box[2] / box[2]
+    assert sizes[-1.0] == pytest.approx(1.04, abs=0.01)
+    assert sizes[0.3] == sizes[-1.0]                         # the match is above 0.3: it steps
+    assert sizes[0.9] == pytest.approx(1.0, abs=0.01)       # and below 0.9: the size stays
+    with pytest.raises(ValueError, match="appearance_scale_min_match"):
+        TrackerConfig(appearance_scale_min_match=1.5)

@@ -40,10 +40,13 @@ DEFORM_SEEDS = range(610000, 610016)      # the same, every target a cut-out tha
 VALIDATION_BACKGROUNDS = ("lomiri-wallpapers-16.04/usr/share/backgrounds/*",
                           "lomiri-wallpapers-20.04/usr/share/backgrounds/*")
 PHOTO_SEEDS = range(620000, 620016)
+# The product's own footage: the night generator's flights (the demos'), each over a city of its own;
+# its training sequences use seeds 1000..1099 and cities 1000..1024.
+FLIGHT_SEEDS = range(630000, 630016)
 # Each run's sets and their sizes in sequences.
 HELD_OUT_SETS = {"RealDay": len(REAL_SEEDS), "RealNight": len(REAL_SEEDS), "Distractor": len(DISTRACTOR_SEEDS)}
 VALIDATION_SETS = {"ValDay": len(VALIDATION_SEEDS), "ValNight": len(VALIDATION_SEEDS), "ValDeform": len(DEFORM_SEEDS),
-                   "ValPhotoDay": len(PHOTO_SEEDS), "ValPhotoNight": len(PHOTO_SEEDS)}
+                   "ValPhotoDay": len(PHOTO_SEEDS), "ValPhotoNight": len(PHOTO_SEEDS), "ValFlight": len(FLIGHT_SEEDS)}
 DEFORM_AMPLITUDE = 0.35
 
 
@@ -100,35 +103,49 @@ def distractor_sequences(num_frames: int):
         yield ClipSequence(f"distractor_{seed}", [scene.frame(i) for i in range(num_frames)], scene.boxes)
 
 
+def night_flights(num_frames: int):
+    from dptracker_core.synthetic import NightSequenceConfig, generate_sequence
+    for seed in FLIGHT_SEEDS:
+        yield generate_sequence(NightSequenceConfig(width=640, height=480, num_frames=num_frames, seed=seed))
+
+
 def write_sets(work: Path, image_root: Path, num_frames: int, validation: bool = False) -> dict[str, Path]:
     """The held-out sets, or with ``validation`` the sets that settings and weights are chosen on:
     training sources under seeds that training never draws, by day and darkened (ValDay, ValNight),
-    by day with deforming cut-outs (ValDeform), and the training cut-outs over photographs held out by
+    by day with deforming cut-outs (ValDeform), the training cut-outs over photographs held out by
     source, whose photo-region targets are unseen as well, by day and darkened (ValPhotoDay,
-    ValPhotoNight). No Distractor set: its generator stays unseen."""
+    ValPhotoNight), and the night generator's flights over unseen cities (ValFlight). No Distractor
+    set: its generator stays unseen. Sets already under ``work`` are kept."""
     from dptracker_core.synthetic import write_uavdark_layout
 
+    expected = VALIDATION_SETS if validation else HELD_OUT_SETS
+    roots = {name: work / name for name in expected}
+    missing = {name for name, n in expected.items() if len(list((roots[name] / "anno").glob("*.txt"))) != n}
+
     def write_day_and_night(day: str, night: str, sequences) -> None:
+        if not {day, night} & missing:
+            return
         for seed, day_sequence in sequences:
             write_uavdark_layout(roots[day], [day_sequence])
             write_uavdark_layout(roots[night], [darkened(day_sequence, seed)])
 
-    expected = VALIDATION_SETS if validation else HELD_OUT_SETS
-    roots = {name: work / name for name in expected}
-    if all(len(list((roots[k] / "anno").glob("*.txt"))) == n for k, n in expected.items()):
-        return roots
+    def write(name: str, sequences) -> None:
+        if name in missing:
+            write_uavdark_layout(roots[name], sequences)
+
     if validation:
         backgrounds, objects = training_sources()
         write_day_and_night("ValDay", "ValNight", real_sequences(image_root, num_frames, backgrounds, objects, VALIDATION_SEEDS))
-        deforming = real_sequences(image_root, num_frames, backgrounds, objects, DEFORM_SEEDS,
-                                   paste_probability=1.0, deform_amplitude=DEFORM_AMPLITUDE)
-        write_uavdark_layout(roots["ValDeform"], (sequence for _, sequence in deforming))
+        write("ValDeform", (sequence for _, sequence in real_sequences(
+            image_root, num_frames, backgrounds, objects, DEFORM_SEEDS, paste_probability=1.0,
+            deform_amplitude=DEFORM_AMPLITUDE)))
         write_day_and_night("ValPhotoDay", "ValPhotoNight",
                             real_sequences(image_root, num_frames, VALIDATION_BACKGROUNDS, objects, PHOTO_SEEDS))
+        write("ValFlight", night_flights(num_frames))
     else:
         write_day_and_night("RealDay", "RealNight",
                             real_sequences(image_root, num_frames, HELD_OUT_BACKGROUNDS, HELD_OUT_OBJECTS, REAL_SEEDS))
-        write_uavdark_layout(roots["Distractor"], distractor_sequences(num_frames))
+        write("Distractor", distractor_sequences(num_frames))
     return roots
 
 

@@ -71,10 +71,10 @@ class AppearancePrior:
         return torch.from_numpy(np.clip(best, -1.0, 1.0)).view(1, 1, grid, grid)
 
     def best_scale(self, crop: np.ndarray, centre: tuple[float, float], box_size: tuple[float, float],
-                   scales: tuple[float, ...], reach: int = 4) -> float:
+                   scales: tuple[float, ...], reach: int = 4) -> tuple[float, float]:
         """Of ``scales``, the one at which the template, resized to ``box_size`` times it (crop pixels),
-        matches ``crop`` (a search crop's ``grey_levels``) best within ``reach`` pixels of ``centre``;
-        1 when none can be matched."""
+        matches ``crop`` (a search crop's ``grey_levels``) best within ``reach`` pixels of ``centre``,
+        and that match; (1, -1) when none can be matched."""
         side = crop.shape[0]
         best, best_scale = -np.inf, 1.0
         for scale in scales:
@@ -88,4 +88,4 @@ class AppearancePrior:
             match = float(_correlation(region, template).max())
             if match > best:
                 best, best_scale = match, scale
-        return best_scale
+        return best_scale, max(best, -1.0)

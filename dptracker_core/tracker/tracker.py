@@ -96,6 +96,10 @@ class TrackerConfig:
     # box is also scaled by 1/(1+step), 1 or 1+step, whichever the first frame's target matches best
     # at the box (a scale search as DSST's), for weights whose size drifts on rigid targets.
     appearance_scale_step: float = 0.0
+    # -1 = the scale search always steps. Otherwise it steps only where the template's best match at
+    # the box is at least this correlation: where the target no longer looks like its first frame
+    # (turned, lit otherwise), the match says little about its size, and the size stays the network's.
+    appearance_scale_min_match: float = -1.0
 
     def __post_init__(self):
         if not 0.0 < self.size_update_rate <= 1.0:
@@ -110,6 +114,8 @@ class TrackerConfig:
             raise ValueError(f"appearance_weight must be in [0, 50), got {self.appearance_weight}")
         if not 0.0 <= self.appearance_scale_step < 1.0:
             raise ValueError(f"appearance_scale_step must be in [0, 1), got {self.appearance_scale_step}")
+        if not -1.0 <= self.appearance_scale_min_match <= 1.0:
+            raise ValueError(f"appearance_scale_min_match must be in [-1, 1], got {self.appearance_scale_min_match}")
 
 
 # The checkpoint entry with the tracker settings its weights were validated with ({field: value}).
@@ -385,8 +391,10 @@ class Tracker:
         step = 1.0 + self.config.appearance_scale_step
         factor = crop.resize_factor
         centre = ((box[0] + 0.5 * box[2] - crop.x1) * factor, (box[1] + 0.5 * box[3] - crop.y1) * factor)
-        scale = self._appearance.best_scale(grey, centre, (box[2] * factor, box[3] * factor),
-                                            (1.0 / step, 1.0, step))
+        scale, match = self._appearance.best_scale(grey, centre, (box[2] * factor, box[3] * factor),
+                                                   (1.0 / step, 1.0, step))
+        if match < self.config.appearance_scale_min_match:
+            return list(box)
         width, height = box[2] * scale, box[3] * scale
         return [box[0] + 0.5 * (box[2] - width), box[1] + 0.5 * (box[3] - height), width, height]
 
