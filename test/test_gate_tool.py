@@ -63,6 +63,23 @@ def test_source_held_out_validation_photographs_are_in_no_training_config(tool):
         assert evaluation_only(pattern), pattern
 
 
+
+def test_validation_flights_use_seeds_and_cities_no_training_config_draws(tool):
+    import yaml
+
+    flights = set(tool.FLIGHT_SEEDS)
+    assert len(flights) == tool.VALIDATION_SETS["ValFlight"]
+    for config in (pathlib.Path(tool.REPO) / "config").glob("train*.yaml"):
+        for dataset in yaml.safe_load(config.read_text())["data"]["datasets"]:
+            if dataset["name"] != "synthetic":
+                continue
+            options = dataset.get("options", {})
+            first, count = options.get("seed", 0), options.get("num_sequences", 1000)
+            worlds = options.get("num_worlds", 4)
+            # Sequence k has seed first + k and the city first + k % worlds.
+            trained = set(range(first, first + count)) | set(range(first, first + min(count, worlds)))
+            assert not trained & flights, f"{config.name} trains on validation flights {sorted(trained & flights)[:3]}"
+
 def test_unknown_set_name_is_refused_before_anything_is_written(tool, tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
         tool.main(["--validation", "--sets", "RealDay", "--work", str(tmp_path / "work")])
