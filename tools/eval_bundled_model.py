@@ -236,8 +236,8 @@ def main(argv=None) -> int:
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--baselines", nargs="*", choices=("csrt", "kcf", "static"), default=("csrt", "kcf", "static"))
     parser.add_argument("--validation", action="store_true",
-                        help="run the validation sets (training sources under unseen seeds, and training cut-outs over "
-                             "photographs held out by source) instead of the held-out ones: "
+                        help="run the validation sets (training sources under unseen seeds, training cut-outs over "
+                             "photographs held out by source, and night flights over unseen cities) instead of the held-out ones: "
                              "for choosing tracker settings and weights, never for reporting")
     parser.add_argument("--sets", nargs="+", metavar="SET",
                         help="run only these of the sets (e.g. ValPhotoDay ValPhotoNight); all of them are written")
