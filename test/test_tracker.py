@@ -347,6 +347,28 @@ def test_appearance_weight_chooses_the_peak_where_the_first_frames_target_matche
         TrackerConfig(appearance_weight=-1.0)
 
 
+
+def test_appearance_max_score_lets_the_prior_weigh_in_only_after_a_doubtful_frame():
+    first = _textured(360, 480, 7)
+    moved = np.roll(first, (18, 30), axis=(0, 1))
+    box = [200.0, 150.0, 48.0, 40.0]
+    model = reference_model("t")
+    boxes = {}
+    for max_score in (1.0, 1e-3):
+        tracker = Tracker(model, config=TrackerConfig(appearance_weight=40.0, appearance_max_score=max_score))
+        tracker.initialize(first, box)
+        first_box = tracker.track(moved).box            # no frame before it: the prior weighs in
+        plain = Tracker(model)
+        plain.initialize(first, box)
+        plain.state = list(tracker.state)
+        boxes[max_score] = first_box, tracker.track(moved).box, plain.track(moved).box
+    assert boxes[1e-3][0] == boxes[1.0][0]
+    # After a frame scored above 1e-3 the prior is off, and the box is the official tracker's.
+    assert boxes[1e-3][1] == boxes[1e-3][2]
+    assert boxes[1.0][1] != boxes[1.0][2]                # where the prior, always on, chose otherwise
+    with pytest.raises(ValueError, match="appearance_max_score"):
+        TrackerConfig(appearance_max_score=0.0)
+
 def test_appearance_scale_step_scales_the_box_to_the_size_the_template_matches():
     # The scene zooms in by 8 % while the (untrained) network's size is damped away: only the scale
     # search can follow, one step per frame.

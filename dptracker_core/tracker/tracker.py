@@ -100,6 +100,10 @@ class TrackerConfig:
     # the box is at least this correlation: where the target no longer looks like its first frame
     # (turned, lit otherwise), the match says little about its size, and the size stays the network's.
     appearance_scale_min_match: float = -1.0
+    # 1 = the prior weighs in every frame. Below 1 it weighs in only after a frame whose official peak
+    # score was below this: where the network is sure of its target (a car at night), the prior can
+    # only pull the peak towards a look-alike; where it is not (a patch of a photograph), it helps.
+    appearance_max_score: float = 1.0
 
     def __post_init__(self):
         if not 0.0 < self.size_update_rate <= 1.0:
@@ -116,6 +120,8 @@ class TrackerConfig:
             raise ValueError(f"appearance_scale_step must be in [0, 1), got {self.appearance_scale_step}")
         if not -1.0 <= self.appearance_scale_min_match <= 1.0:
             raise ValueError(f"appearance_scale_min_match must be in [-1, 1], got {self.appearance_scale_min_match}")
+        if not 0.0 < self.appearance_max_score <= 1.0:
+            raise ValueError(f"appearance_max_score must be in (0, 1], got {self.appearance_max_score}")
 
 
 # The checkpoint entry with the tracker settings its weights were validated with ({field: value}).
@@ -246,6 +252,7 @@ class Tracker:
         self.track_state = TrackState.IDLE
         self._low_frames = 0
         self._frames_since_template = 0
+        self._last_score = 0.0     # the previous frame's official peak score (0: none yet)
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, variant: str = "t", backend: str = "auto",
@@ -335,6 +342,7 @@ class Tracker:
         self.track_state = TrackState.TRACKING
         self._low_frames = 0
         self._frames_since_template = 0
+        self._last_score = 0.0
 
     def _set_template(self, image: np.ndarray, box: Sequence[float], color: str) -> None:
         crop = sample_target(image, box, self.config.template_factor, self.config.template_size)
@@ -372,6 +380,7 @@ class Tracker:
             box = self._rescaled_by_appearance(box, crop, grey)
         self.state = clip_box(box, height, width, margin=self.config.clip_margin)
         self._update_state(score)
+        self._last_score = score
         self._maybe_update_template(image, score, color)
         self.timing = TrackTiming(cropped - started, predicted - cropped, time.perf_counter() - predicted)
         return TrackResult(tuple(self.state), score, self.track_state)
@@ -379,7 +388,7 @@ class Tracker:
     def _peak_window(self, crop: Crop, grey: np.ndarray | None) -> torch.Tensor:
         """The window the peak is chosen through: the Hann window, times the appearance prior (matched
         against ``grey``, the crop's grey levels)."""
-        if self._appearance is None:
+        if self._appearance is None or self._last_score >= self.config.appearance_max_score:
             return self.window
         box_size = (self.state[2] * crop.resize_factor, self.state[3] * crop.resize_factor)
         match = self._appearance.cell_scores(grey, box_size, self.window.shape[-1])
