@@ -63,7 +63,6 @@ def test_source_held_out_validation_photographs_are_in_no_training_config(tool):
         assert evaluation_only(pattern), pattern
 
 
-
 def test_validation_flights_use_seeds_and_cities_no_training_config_draws(tool):
     import yaml
 
@@ -79,6 +78,7 @@ def test_validation_flights_use_seeds_and_cities_no_training_config_draws(tool):
             # Sequence k has seed first + k and the city first + k % worlds.
             trained = set(range(first, first + count)) | set(range(first, first + min(count, worlds)))
             assert not trained & flights, f"{config.name} trains on validation flights {sorted(trained & flights)[:3]}"
+
 
 def test_unknown_set_name_is_refused_before_anything_is_written(tool, tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:

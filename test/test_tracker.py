@@ -347,7 +347,6 @@ def test_appearance_weight_chooses_the_peak_where_the_first_frames_target_matche
         TrackerConfig(appearance_weight=-1.0)
 
 
-
 def test_appearance_max_score_lets_the_prior_weigh_in_only_after_a_doubtful_frame():
     first = _textured(360, 480, 7)
     moved = np.roll(first, (18, 30), axis=(0, 1))
@@ -368,6 +367,7 @@ def test_appearance_max_score_lets_the_prior_weigh_in_only_after_a_doubtful_fram
     assert boxes[1.0][1] != boxes[1.0][2]                # where the prior, always on, chose otherwise
     with pytest.raises(ValueError, match="appearance_max_score"):
         TrackerConfig(appearance_max_score=0.0)
+
 
 def test_appearance_scale_step_scales_the_box_to_the_size_the_template_matches():
     # The scene zooms in by 8 % while the (untrained) network's size is damped away: only the scale
