@@ -311,6 +311,41 @@ def test_appearance_prior_scores_the_cell_where_the_template_lies():
         AppearancePrior(image, (300, 300, 10, 10))
 
 
+def test_appearance_prior_learns_the_targets_current_look_at_its_rate():
+    from dptracker_core.tracker.appearance import AppearancePrior, grey_levels
+
+    first, later = _textured(256, 256, 3), _textured(256, 256, 4)
+    box = (150, 60, 40, 30)
+    prior = AppearancePrior(first, box)
+    before = prior.template.copy()
+    prior.learn(later, box, 0.25)
+    expected = 0.75 * before + 0.25 * grey_levels(later[60:90, 150:190])
+    np.testing.assert_allclose(prior.template, expected, atol=1e-3)
+    # The target's new look now matches where it is better than the first frame's did.
+    crop = grey_levels(later)
+    learnt = float(prior.cell_scores(crop, (40, 30), 16)[0, 0, 4, 10])
+    assert learnt > float(AppearancePrior(first, box).cell_scores(crop, (40, 30), 16)[0, 0, 4, 10]) + 0.2
+
+
+def test_appearance_learning_rate_blends_the_tracked_box_into_the_template_each_frame():
+    first, later = _textured(360, 480, 7), _textured(360, 480, 8)
+    box = [200.0, 150.0, 48.0, 40.0]
+    model = reference_model("t")
+    templates = {}
+    for rate in (0.0, 0.1):
+        tracker = Tracker(model, config=TrackerConfig(appearance_weight=3.0, appearance_learning_rate=rate))
+        tracker.initialize(first, box)
+        start = tracker._appearance.template.copy()
+        tracker.track(later)
+        templates[rate] = start, tracker._appearance.template
+    assert np.array_equal(*templates[0.0])                      # off: the first frame's, as before
+    start, learnt = templates[0.1]
+    assert learnt.shape == start.shape
+    assert 0.0 < float(np.abs(learnt - start).mean()) < 0.2 * float(np.abs(start - start.mean()).mean())
+    with pytest.raises(ValueError, match="appearance_learning_rate"):
+        TrackerConfig(appearance_learning_rate=1.5)
+
+
 def test_appearance_weight_chooses_the_peak_where_the_first_frames_target_matches():
     from dptracker_core.crop import sample_target
     from dptracker_core.tracker.appearance import AppearancePrior, grey_levels

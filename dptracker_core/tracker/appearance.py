@@ -2,11 +2,12 @@
 
 The network's centre scores are weak on targets that differ from their surroundings only in texture
 (a patch of a photograph moving with the camera), where a correlation tracker such as CSRT holds on.
-``AppearancePrior`` keeps the first frame's target in grey levels and, each frame, matches it
-(OpenCV's normalised cross-correlation) against the search crop at the crop's scale of the tracked
-box; the best match within each score-map cell multiplies the window that picks the peak. The
-network still gives the box: the prior only helps choose the cell it is read at. ``best_scale`` uses
-the same template for an optional scale search at the chosen box.
+``AppearancePrior`` keeps the first frame's target in grey levels (optionally blended, frame by frame,
+with the target's current look) and, each frame, matches it (OpenCV's normalised cross-correlation)
+against the search crop at the crop's scale of the tracked box; the best match within each score-map
+cell multiplies the window that picks the peak. The network still gives the box: the prior only helps
+choose the cell it is read at. ``best_scale`` uses the same template for an optional scale search at
+the chosen box.
 """
 from __future__ import annotations
 
@@ -27,6 +28,17 @@ def grey_levels(image: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(image, cv2.COLOR_RGB2GRAY).astype(np.float32)
 
 
+def _box_grey_levels(image: np.ndarray, box: Sequence[float]) -> np.ndarray:
+    """The grey levels of the whole pixels ``box`` (x, y, w, h) covers on ``image``."""
+    x, y, w, h = box
+    height, width = image.shape[:2]
+    x1, y1 = max(0, math.floor(x)), max(0, math.floor(y))
+    x2, y2 = min(width, math.ceil(x + w)), min(height, math.ceil(y + h))
+    if x2 - x1 < 1 or y2 - y1 < 1:
+        raise ValueError(f"box {list(box)} has no pixels on the {width}x{height} image")
+    return grey_levels(image[y1:y2, x1:x2])
+
+
 def _correlation(image: np.ndarray, template: np.ndarray) -> np.ndarray:
     """Normalised cross-correlation of ``template`` at every position in ``image``; -1 where either
     is flat (OpenCV gives NaN there)."""
@@ -40,16 +52,18 @@ def _resized(template: np.ndarray, size: tuple[float, float], limit: int) -> np.
 
 
 class AppearancePrior:
-    """The target's first-frame look, matched against each search crop."""
+    """The target's look (its first frame's, unless ``learn`` blends in later ones), matched against
+    each search crop."""
 
     def __init__(self, image: np.ndarray, box: Sequence[float]):
-        x, y, w, h = box
-        height, width = image.shape[:2]
-        x1, y1 = max(0, math.floor(x)), max(0, math.floor(y))
-        x2, y2 = min(width, math.ceil(x + w)), min(height, math.ceil(y + h))
-        if x2 - x1 < 1 or y2 - y1 < 1:
-            raise ValueError(f"box {list(box)} has no pixels on the {width}x{height} image")
-        self.template = grey_levels(image[y1:y2, x1:x2])
+        self.template = _box_grey_levels(image, box)
+
+    def learn(self, image: np.ndarray, box: Sequence[float], rate: float) -> None:
+        """Blend the target as it looks now (``box`` on ``image``) into the template, at ``rate``: a
+        correlation filter's learning rate, so that a look that changes slowly stays matched."""
+        height, width = self.template.shape
+        current = cv2.resize(_box_grey_levels(image, box), (width, height), interpolation=cv2.INTER_AREA)
+        self.template = cv2.addWeighted(self.template, 1.0 - rate, current, rate, 0.0)
 
     def cell_scores(self, crop: np.ndarray, box_size: tuple[float, float], grid: int) -> torch.Tensor:
         """(1, 1, grid, grid): for each cell of the score map of ``crop`` (a search crop's

@@ -104,6 +104,10 @@ class TrackerConfig:
     # score was below this: where the network is sure of its target (a car at night), the prior can
     # only pull the peak towards a look-alike; where it is not (a patch of a photograph), it helps.
     appearance_max_score: float = 1.0
+    # 0 = the prior's template is the first frame's. Otherwise, after each frame, the target at the
+    # tracked box is blended into it at this rate (a correlation filter's learning rate: CSRT's is
+    # 0.02), so that a look that changes along the track (a car crossing light pools) stays matched.
+    appearance_learning_rate: float = 0.0
 
     def __post_init__(self):
         if not 0.0 < self.size_update_rate <= 1.0:
@@ -122,6 +126,8 @@ class TrackerConfig:
             raise ValueError(f"appearance_scale_min_match must be in [-1, 1], got {self.appearance_scale_min_match}")
         if not 0.0 < self.appearance_max_score <= 1.0:
             raise ValueError(f"appearance_max_score must be in (0, 1], got {self.appearance_max_score}")
+        if not 0.0 <= self.appearance_learning_rate <= 1.0:
+            raise ValueError(f"appearance_learning_rate must be in [0, 1], got {self.appearance_learning_rate}")
 
 
 # The checkpoint entry with the tracker settings its weights were validated with ({field: value}).
@@ -381,6 +387,8 @@ class Tracker:
         self.state = clip_box(box, height, width, margin=self.config.clip_margin)
         self._update_state(score)
         self._last_score = score
+        if self._appearance is not None and self.config.appearance_learning_rate > 0.0:
+            self._appearance.learn(image, self.state, self.config.appearance_learning_rate)
         self._maybe_update_template(image, score, color)
         self.timing = TrackTiming(cropped - started, predicted - cropped, time.perf_counter() - predicted)
         return TrackResult(tuple(self.state), score, self.track_state)
