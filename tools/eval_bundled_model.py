@@ -226,10 +226,12 @@ def mean_box_deviation(results: Path, reference: Path, sequences) -> float:
 
 
 def main(argv=None) -> int:
+    from dptracker_core.environment import cache_root
+
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--checkpoint", nargs="+", default=[str(REPO / "dptracker_core" / "assets" / "dptracker_t_bundled.pth")],
                         help="one or more DPTracker-T checkpoints (NAME=PATH names the result folder)")
-    parser.add_argument("--image-root", type=Path, default=Path("~/.cache/dptracker/image_sources").expanduser(),
+    parser.add_argument("--image-root", type=Path, default=cache_root() / "image_sources",
                         help="tools/fetch_image_sources.sh's folder")
     parser.add_argument("--work", type=Path, default=Path("/tmp/dptracker_heldout"))
     parser.add_argument("--frames", type=int, default=100)

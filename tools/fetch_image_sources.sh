@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Download the Debian packages whose photographs and cut-outs the bundled model trains and is
 # evaluated on, and unpack each into DIR/<package>/ (no installation, no root needed).
-#   tools/fetch_image_sources.sh [DIR]      (default: ~/.cache/dptracker/image_sources)
+#   tools/fetch_image_sources.sh [DIR]      (default: the project's cache, ~/.cache/dptracker/image_sources)
 # Training: plasma-workspace-wallpapers, gnome-backgrounds, lomiri-wallpapers, ukui-wallpapers
 # (backgrounds), tuxpaint-stamps-default (cut-outs, all categories but vehicles and people),
 # gcompris-qt-data (photographs, and drawn cut-outs; its Qt resource bundles are unpacked into
@@ -10,7 +10,7 @@
 # Validation only (choosing settings and weights): lomiri-wallpapers-16.04 and -20.04 (photographs).
 # Held out for evaluation only: mate-backgrounds (photographs) and tuxpaint's vehicles and people.
 set -euo pipefail
-DIR=${1:-${XDG_CACHE_HOME:-$HOME/.cache}/dptracker/image_sources}
+DIR=${1:-${DPTRACKER_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/dptracker}/image_sources}
 PACKAGES=(plasma-workspace-wallpapers gnome-backgrounds lomiri-wallpapers ukui-wallpapers
           tuxpaint-stamps-default gcompris-qt-data wesnoth-1.16-data openclipart-png
           mate-backgrounds lomiri-wallpapers-16.04 lomiri-wallpapers-20.04)

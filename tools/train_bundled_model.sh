@@ -12,7 +12,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/dptracker_bundled}
-IMAGES=${IMAGES:-${XDG_CACHE_HOME:-$HOME/.cache}/dptracker/image_sources}
+IMAGES=${IMAGES:-${DPTRACKER_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/dptracker}/image_sources}
 START=${START:-/tmp/dptracker_t_synthetic.pth}
 tools/fetch_image_sources.sh "$IMAGES"
 if [ ! -f "$START" ]; then

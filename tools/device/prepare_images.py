@@ -27,11 +27,12 @@ import numpy as np
 import yaml
 
 from dptracker_core.data.real_scenes import IMAGE_SUFFIXES, _read_cutout, evaluation_only
+from dptracker_core.environment import cache_root
 from dptracker_core.images import read_rgb
 
 REPO = Path(__file__).resolve().parents[2]
 
-DEFAULT_SOURCE = Path("~/.cache/dptracker/image_sources")
+DEFAULT_SOURCE = cache_root() / "image_sources"
 DEFAULT_OUTPUT = REPO / ".device_data" / "images"
 DEFAULT_CONFIG = REPO / "config" / "train_bundled.yaml"
 MARKER = "prepared.json"
