@@ -311,6 +311,24 @@ def test_appearance_prior_scores_the_cell_where_the_template_lies():
         AppearancePrior(image, (300, 300, 10, 10))
 
 
+def test_scale_margin_keeps_the_size_unless_a_step_matches_better_by_more_than_it():
+    from dptracker_core.tracker.appearance import AppearancePrior, grey_levels
+
+    image = _textured(256, 256, 3)
+    prior = AppearancePrior(image, (150, 60, 40, 30))
+    zoomed = grey_levels(cv2.resize(image, None, fx=1.1, fy=1.1, interpolation=cv2.INTER_LINEAR))
+    centre, size = (170 * 1.1, 75 * 1.1), (40, 30)
+    stepped, best = prior.best_scale(zoomed, centre, size, (1 / 1.05, 1.0, 1.05))
+    _, unstepped = prior.best_scale(zoomed, centre, size, (1.0,))
+    gain = best - unstepped
+    assert stepped == 1.05 and gain > 0.01
+    assert prior.best_scale(zoomed, centre, size, (1 / 1.05, 1.0, 1.05), margin=0.5 * gain) == (1.05, best)
+    # A margin above the gain keeps the size; the match reported is still the best of any size.
+    assert prior.best_scale(zoomed, centre, size, (1 / 1.05, 1.0, 1.05), margin=2.0 * gain) == (1.0, best)
+    with pytest.raises(ValueError, match="appearance_scale_margin"):
+        TrackerConfig(appearance_scale_margin=-0.1)
+
+
 def test_appearance_prior_learns_the_targets_current_look_at_its_rate():
     from dptracker_core.tracker.appearance import AppearancePrior, grey_levels
 

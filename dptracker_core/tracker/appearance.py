@@ -85,12 +85,13 @@ class AppearancePrior:
         return torch.from_numpy(np.clip(best, -1.0, 1.0)).view(1, 1, grid, grid)
 
     def best_scale(self, crop: np.ndarray, centre: tuple[float, float], box_size: tuple[float, float],
-                   scales: tuple[float, ...], reach: int = 4) -> tuple[float, float]:
+                   scales: tuple[float, ...], reach: int = 4, margin: float = 0.0) -> tuple[float, float]:
         """Of ``scales``, the one at which the template, resized to ``box_size`` times it (crop pixels),
         matches ``crop`` (a search crop's ``grey_levels``) best within ``reach`` pixels of ``centre``,
-        and that match; (1, -1) when none can be matched."""
+        a scale other than 1 only where it matches by more than ``margin`` better; and the best match
+        of any scale. (1, -1) when none can be matched."""
         side = crop.shape[0]
-        best, best_scale = -np.inf, 1.0
+        best_match, best_score, best_scale = -1.0, -np.inf, 1.0
         for scale in scales:
             template = _resized(self.template, (box_size[0] * scale, box_size[1] * scale), side)
             th, tw = template.shape
@@ -100,6 +101,8 @@ class AppearancePrior:
             if region.shape[0] < th or region.shape[1] < tw or float(template.std()) < 1e-3:
                 continue
             match = float(_correlation(region, template).max())
-            if match > best:
-                best, best_scale = match, scale
-        return best_scale, max(best, -1.0)
+            best_match = max(best_match, match)
+            score = match if scale == 1.0 else match - margin
+            if score > best_score:
+                best_score, best_scale = score, scale
+        return best_scale, best_match

@@ -100,6 +100,10 @@ class TrackerConfig:
     # the box is at least this correlation: where the target no longer looks like its first frame
     # (turned, lit otherwise), the match says little about its size, and the size stays the network's.
     appearance_scale_min_match: float = -1.0
+    # 0 = the scale search steps to whichever size matches best. Otherwise a step must match by more
+    # than this correlation better than the box's own size (SiamFC's and DSST's scale penalty): on a
+    # noisy night frame the sizes' matches differ by noise, and each noisy step walks the size away.
+    appearance_scale_margin: float = 0.0
     # 1 = the prior weighs in every frame. Below 1 it weighs in only after a frame whose official peak
     # score was below this: where the network is sure of its target (a car at night), the prior can
     # only pull the peak towards a look-alike; where it is not (a patch of a photograph), it helps.
@@ -124,6 +128,8 @@ class TrackerConfig:
             raise ValueError(f"appearance_scale_step must be in [0, 1), got {self.appearance_scale_step}")
         if not -1.0 <= self.appearance_scale_min_match <= 1.0:
             raise ValueError(f"appearance_scale_min_match must be in [-1, 1], got {self.appearance_scale_min_match}")
+        if not 0.0 <= self.appearance_scale_margin <= 2.0:
+            raise ValueError(f"appearance_scale_margin must be in [0, 2], got {self.appearance_scale_margin}")
         if not 0.0 < self.appearance_max_score <= 1.0:
             raise ValueError(f"appearance_max_score must be in (0, 1], got {self.appearance_max_score}")
         if not 0.0 <= self.appearance_learning_rate <= 1.0:
@@ -409,7 +415,7 @@ class Tracker:
         factor = crop.resize_factor
         centre = ((box[0] + 0.5 * box[2] - crop.x1) * factor, (box[1] + 0.5 * box[3] - crop.y1) * factor)
         scale, match = self._appearance.best_scale(grey, centre, (box[2] * factor, box[3] * factor),
-                                                   (1.0 / step, 1.0, step))
+                                                   (1.0 / step, 1.0, step), margin=self.config.appearance_scale_margin)
         if match < self.config.appearance_scale_min_match:
             return list(box)
         width, height = box[2] * scale, box[3] * scale
