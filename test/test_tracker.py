@@ -19,7 +19,7 @@ from dptracker_core.tracker import (
     set_torch_threads,
     stored_tracker_config,
 )
-from dptracker_core.tracker.postprocess import damp_size, size_change_penalty
+from dptracker_core.tracker.postprocess import bound_size, damp_size, size_change_penalty
 
 from reference_data import reference_model, reference_path, run_sequence
 
@@ -178,6 +178,28 @@ def test_size_update_rate_damps_the_networks_size_and_not_its_centre(reference_f
     assert not np.allclose(ours[2:], network[2:])
     with pytest.raises(ValueError, match="size_update_rate"):
         TrackerConfig(size_update_rate=0.0)
+
+
+def test_bound_size_keeps_the_centre_and_each_side_within_the_factor_of_the_first_frames():
+    initial, box = (0.0, 0.0, 40.0, 20.0), [100.0, 100.0, 200.0, 5.0]
+    bounded = bound_size(initial, box, 2.0)
+    np.testing.assert_allclose(bounded[2:], [80.0, 10.0])
+    np.testing.assert_allclose([bounded[0] + bounded[2] / 2, bounded[1] + bounded[3] / 2], [200.0, 102.5])
+    np.testing.assert_allclose(bound_size(initial, [5.0, 5.0, 50.0, 30.0], 2.0), [5.0, 5.0, 50.0, 30.0])
+
+
+def test_max_size_change_bounds_the_tracked_size_and_leaves_the_centre(reference_frames, reference_init_box):
+    model = reference_model("t")
+    official, bounded = Tracker(model), Tracker(model, config=TrackerConfig(max_size_change=1.01))
+    for tracker in (official, bounded):
+        tracker.initialize(reference_frames[0], reference_init_box)
+    network, ours = np.array(official.track(reference_frames[1]).box), np.array(bounded.track(reference_frames[1]).box)
+    np.testing.assert_allclose(ours[:2] + ours[2:] / 2, network[:2] + network[2:] / 2, atol=1e-9)
+    ratios = ours[2:] / np.array(reference_init_box[2:])
+    assert np.all(ratios <= 1.01 + 1e-9) and np.all(ratios >= 1 / 1.01 - 1e-9)
+    assert not np.allclose(ours[2:], network[2:])           # the network's size was outside the bound
+    with pytest.raises(ValueError, match="max_size_change"):
+        TrackerConfig(max_size_change=0.5)
 
 
 def test_size_change_penalty_is_one_without_change_and_falls_with_scale_and_aspect_change():

@@ -50,6 +50,15 @@ def damp_size(previous: Sequence[float], box: Sequence[float], rate: float) -> l
     return [x + 0.5 * (w - width), y + 0.5 * (h - height), width, height]
 
 
+def bound_size(initial: Sequence[float], box: Sequence[float], factor: float) -> list[float]:
+    """``box`` about its centre with its width and height each kept within 1/``factor`` .. ``factor``
+    times ``initial``'s: SiamFC's bounds on the target's scale, relative to the first frame."""
+    x, y, w, h = box
+    width = min(max(w, initial[2] / factor), initial[2] * factor)
+    height = min(max(h, initial[3] / factor), initial[3] * factor)
+    return [x + 0.5 * (w - width), y + 0.5 * (h - height), width, height]
+
+
 def _padded_scale(width: float, height: float) -> float:
     pad = 0.5 * (width + height)
     return math.sqrt((width + pad) * (height + pad))

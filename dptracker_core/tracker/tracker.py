@@ -31,7 +31,7 @@ from ..model.config import PATCH_SIZE, SEARCH_FACTOR, SEARCH_SIZE, TEMPLATE_FACT
 from .appearance import AppearancePrior, grey_levels
 from .backends import InferenceBackend, TorchBackend
 from .paths import AUTO, InferencePath, choose_path, inference_threads
-from .postprocess import clip_box, damp_size, hann_window, map_box_back, size_change_penalty
+from .postprocess import bound_size, clip_box, damp_size, hann_window, map_box_back, size_change_penalty
 from .registry import cache_folder, create_backend, graph_kind, graphs_cached
 
 
@@ -77,6 +77,10 @@ class TrackerConfig:
     # score, so that a doubtful frame keeps the size it had.
     scale_penalty: float = 0.0
     size_rate_by_score: bool = False
+    # 0 = no bound. Otherwise the box's width and height each stay within 1/this .. this times the
+    # first frame's (``postprocess.bound_size``, SiamFC's scale bounds): weights whose size branch
+    # over-predicts grow the box a little every frame, and the damping only slows that down.
+    max_size_change: float = 0.0
     # 1 = the official Hann window on the score map. The window is raised to this power
     # (``postprocess.hann_window``): above 1 a peak far from the last position is penalised more.
     window_power: float = 1.0
@@ -114,6 +118,8 @@ class TrackerConfig:
     appearance_learning_rate: float = 0.0
 
     def __post_init__(self):
+        if self.max_size_change != 0.0 and self.max_size_change < 1.0:
+            raise ValueError(f"max_size_change must be 0 (no bound) or at least 1, got {self.max_size_change}")
         if not 0.0 < self.size_update_rate <= 1.0:
             raise ValueError(f"size_update_rate must be in (0, 1], got {self.size_update_rate}")
         if self.scale_penalty < 0.0:
@@ -261,6 +267,7 @@ class Tracker:
         self.timing: TrackTiming | None = None     # of the last track()
         self._image_shape = None
         self.state: list[float] | None = None
+        self._initial_box: tuple[float, ...] | None = None   # the first frame's, for max_size_change
         self.track_state = TrackState.IDLE
         self._low_frames = 0
         self._frames_since_template = 0
@@ -351,6 +358,7 @@ class Tracker:
         self._ce_mask = self.backend.ce_template_mask()
         self._image_shape = image.shape
         self.state = list(box)
+        self._initial_box = tuple(box)
         self.track_state = TrackState.TRACKING
         self._low_frames = 0
         self._frames_since_template = 0
@@ -390,6 +398,8 @@ class Tracker:
             box = damp_size(self.state, box, rate)
         if self._appearance is not None and self.config.appearance_scale_step > 0.0:
             box = self._rescaled_by_appearance(box, crop, grey)
+        if self.config.max_size_change > 0.0:
+            box = bound_size(self._initial_box, box, self.config.max_size_change)
         self.state = clip_box(box, height, width, margin=self.config.clip_margin)
         self._update_state(score)
         self._last_score = score
