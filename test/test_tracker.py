@@ -167,12 +167,19 @@ def test_damp_size_keeps_the_centre_and_interpolates_the_size_in_log_scale():
     np.testing.assert_allclose(damp_size(previous, box, 1.0), box)
 
 
-def test_size_update_rate_damps_the_networks_size_and_not_its_centre(reference_frames, reference_init_box):
+def _official_and_configured_first_boxes(config, frames, init_box):
+    """The second frame's box from the official tracker and from one with ``config``."""
     model = reference_model("t")
-    official, damped = Tracker(model), Tracker(model, config=TrackerConfig(size_update_rate=0.25))
-    for tracker in (official, damped):
-        tracker.initialize(reference_frames[0], reference_init_box)
-    network, ours = np.array(official.track(reference_frames[1]).box), np.array(damped.track(reference_frames[1]).box)
+    boxes = []
+    for tracker in (Tracker(model), Tracker(model, config=config)):
+        tracker.initialize(frames[0], init_box)
+        boxes.append(np.array(tracker.track(frames[1]).box))
+    return boxes
+
+
+def test_size_update_rate_damps_the_networks_size_and_not_its_centre(reference_frames, reference_init_box):
+    network, ours = _official_and_configured_first_boxes(TrackerConfig(size_update_rate=0.25), reference_frames,
+                                                         reference_init_box)
     np.testing.assert_allclose(ours[:2] + ours[2:] / 2, network[:2] + network[2:] / 2, atol=1e-9)
     np.testing.assert_allclose(ours[2:], np.array(reference_init_box[2:]) ** 0.75 * network[2:] ** 0.25, rtol=1e-9)
     assert not np.allclose(ours[2:], network[2:])
@@ -189,11 +196,8 @@ def test_bound_size_keeps_the_centre_and_each_side_within_the_factor_of_the_firs
 
 
 def test_max_size_change_bounds_the_tracked_size_and_leaves_the_centre(reference_frames, reference_init_box):
-    model = reference_model("t")
-    official, bounded = Tracker(model), Tracker(model, config=TrackerConfig(max_size_change=1.01))
-    for tracker in (official, bounded):
-        tracker.initialize(reference_frames[0], reference_init_box)
-    network, ours = np.array(official.track(reference_frames[1]).box), np.array(bounded.track(reference_frames[1]).box)
+    network, ours = _official_and_configured_first_boxes(TrackerConfig(max_size_change=1.01), reference_frames,
+                                                         reference_init_box)
     np.testing.assert_allclose(ours[:2] + ours[2:] / 2, network[:2] + network[2:] / 2, atol=1e-9)
     ratios = ours[2:] / np.array(reference_init_box[2:])
     assert np.all(ratios <= 1.01 + 1e-9) and np.all(ratios >= 1 / 1.01 - 1e-9)
