@@ -41,22 +41,25 @@ def clip_box(box: Sequence[float], height: int, width: int, margin: int = 10) ->
     return [x1, y1, max(margin, x2 - x1), max(margin, y2 - y1)]
 
 
+def resize_about_centre(box: Sequence[float], width: float, height: float) -> list[float]:
+    """``box`` (x, y, w, h) with the size ``width`` x ``height`` and the same centre."""
+    return [box[0] + 0.5 * (box[2] - width), box[1] + 0.5 * (box[3] - height), width, height]
+
+
 def damp_size(previous: Sequence[float], box: Sequence[float], rate: float) -> list[float]:
     """``box`` with its centre, its width and height moved only ``rate`` of the way (in log scale)
     from ``previous``'s: SiamFC's scale damping, not part of the official tracker (rate 1 = ``box``)."""
-    x, y, w, h = box
-    width = previous[2] ** (1.0 - rate) * w ** rate
-    height = previous[3] ** (1.0 - rate) * h ** rate
-    return [x + 0.5 * (w - width), y + 0.5 * (h - height), width, height]
+    width = previous[2] ** (1.0 - rate) * box[2] ** rate
+    height = previous[3] ** (1.0 - rate) * box[3] ** rate
+    return resize_about_centre(box, width, height)
 
 
 def bound_size(initial: Sequence[float], box: Sequence[float], factor: float) -> list[float]:
     """``box`` about its centre with its width and height each kept within 1/``factor`` .. ``factor``
     times ``initial``'s: SiamFC's bounds on the target's scale, relative to the first frame."""
-    x, y, w, h = box
-    width = min(max(w, initial[2] / factor), initial[2] * factor)
-    height = min(max(h, initial[3] / factor), initial[3] * factor)
-    return [x + 0.5 * (w - width), y + 0.5 * (h - height), width, height]
+    width = min(max(box[2], initial[2] / factor), initial[2] * factor)
+    height = min(max(box[3], initial[3] / factor), initial[3] * factor)
+    return resize_about_centre(box, width, height)
 
 
 def _padded_scale(width: float, height: float) -> float:

@@ -31,7 +31,15 @@ from ..model.config import PATCH_SIZE, SEARCH_FACTOR, SEARCH_SIZE, TEMPLATE_FACT
 from .appearance import AppearancePrior, grey_levels
 from .backends import InferenceBackend, TorchBackend
 from .paths import AUTO, InferencePath, choose_path, inference_threads
-from .postprocess import bound_size, clip_box, damp_size, hann_window, map_box_back, size_change_penalty
+from .postprocess import (
+    bound_size,
+    clip_box,
+    damp_size,
+    hann_window,
+    map_box_back,
+    resize_about_centre,
+    size_change_penalty,
+)
 from .registry import cache_folder, create_backend, graph_kind, graphs_cached
 
 
@@ -428,8 +436,7 @@ class Tracker:
                                                    (1.0 / step, 1.0, step), margin=self.config.appearance_scale_margin)
         if match < self.config.appearance_scale_min_match:
             return list(box)
-        width, height = box[2] * scale, box[3] * scale
-        return [box[0] + 0.5 * (box[2] - width), box[1] + 0.5 * (box[3] - height), width, height]
+        return resize_about_centre(box, box[2] * scale, box[3] * scale)
 
     def _size_rate(self, box: Sequence[float], score_map: torch.Tensor, chosen: int) -> float:
         """How far this frame's size moves to the network's (``TrackerConfig``'s size fields); the
