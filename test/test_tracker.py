@@ -19,7 +19,7 @@ from dptracker_core.tracker import (
     set_torch_threads,
     stored_tracker_config,
 )
-from dptracker_core.tracker.postprocess import bound_size, damp_size, size_change_penalty
+from dptracker_core.tracker.postprocess import bound_size, damp_aspect, damp_size, size_change_penalty
 
 from reference_data import reference_model, reference_path, run_sequence
 
@@ -187,6 +187,27 @@ def test_size_update_rate_damps_the_networks_size_and_not_its_centre(reference_f
         TrackerConfig(size_update_rate=0.0)
 
 
+def test_damp_aspect_keeps_the_centre_and_area_and_interpolates_the_shape_in_log_scale():
+    previous, box = [0.0, 0.0, 40.0, 10.0], [100.0, 50.0, 20.0, 20.0]        # aspect 4, then 1
+    damped = damp_aspect(previous, box, 0.5)
+    np.testing.assert_allclose(damped[2] / damped[3], 2.0)                   # sqrt(4 * 1)
+    np.testing.assert_allclose(damped[2] * damped[3], 400.0)
+    np.testing.assert_allclose([damped[0] + damped[2] / 2, damped[1] + damped[3] / 2], [110.0, 60.0])
+    np.testing.assert_allclose(damp_aspect(previous, box, 0.0)[2:], [40.0, 10.0])
+    np.testing.assert_allclose(damp_aspect(previous, box, 1.0), box)
+
+
+def test_aspect_update_rate_keeps_the_first_frames_shape_at_zero(reference_frames, reference_init_box):
+    network, ours = _official_and_configured_first_boxes(TrackerConfig(aspect_update_rate=0.0), reference_frames,
+                                                         reference_init_box)
+    np.testing.assert_allclose(ours[:2] + ours[2:] / 2, network[:2] + network[2:] / 2, atol=1e-9)
+    np.testing.assert_allclose(ours[2] * ours[3], network[2] * network[3], rtol=1e-9)
+    np.testing.assert_allclose(ours[2] / ours[3], reference_init_box[2] / reference_init_box[3], rtol=1e-9)
+    assert not np.isclose(network[2] / network[3], reference_init_box[2] / reference_init_box[3])
+    with pytest.raises(ValueError, match="aspect_update_rate"):
+        TrackerConfig(aspect_update_rate=1.5)
+
+
 def test_bound_size_keeps_the_centre_and_each_side_within_the_factor_of_the_first_frames():
     initial, box = (0.0, 0.0, 40.0, 20.0), [100.0, 100.0, 200.0, 5.0]
     bounded = bound_size(initial, box, 2.0)
@@ -337,6 +358,37 @@ def test_appearance_prior_scores_the_cell_where_the_template_lies():
         AppearancePrior(image, (300, 300, 10, 10))
 
 
+def test_scale_search_reports_where_the_template_matched_best_within_its_reach():
+    from dptracker_core.tracker.appearance import AppearancePrior, grey_levels
+
+    image = _textured(256, 256, 3)
+    prior = AppearancePrior(image, (150, 60, 40, 30))                      # centred at (170, 75)
+    crop = grey_levels(image)
+    for guess in ((170.0, 75.0), (167.0, 77.0), (172.4, 72.6)):
+        scale, match, matched = prior.best_scale(crop, guess, (40, 30), (1 / 1.03, 1.0, 1.03))
+        assert scale == 1.0 and match == pytest.approx(1.0, abs=1e-3)
+        np.testing.assert_allclose(matched, (170.0, 75.0), atol=0.5)
+    # Beyond the reach it cannot get there: it answers within 4 pixels of the guess.
+    _, match, matched = prior.best_scale(crop, (160.0, 75.0), (40, 30), (1.0,))
+    assert match < 0.99 and np.abs(np.subtract(matched, (160.0, 75.0))).max() <= 4.0
+
+
+def test_appearance_centre_refine_moves_the_box_by_the_templates_best_match(reference_frames, reference_init_box):
+    model = reference_model("t")
+    boxes = []
+    for refine in (False, True):
+        tracker = Tracker(model, config=TrackerConfig(appearance_weight=3.0, appearance_scale_step=0.03,
+                                                      appearance_centre_refine=refine))
+        tracker.initialize(reference_frames[0], reference_init_box)
+        crop = sample_target(reference_frames[1], tracker.state, tracker.config.search_factor,
+                             tracker.config.search_size)
+        boxes.append(np.array(tracker.track(reference_frames[1]).box))
+    searched, refined = boxes
+    np.testing.assert_allclose(refined[2:], searched[2:])                  # the same size
+    shift = np.abs(refined[:2] - searched[:2]).max()
+    assert 0.0 < shift <= 4.5 / crop.resize_factor                        # moved, by at most the reach
+
+
 def test_scale_margin_keeps_the_size_unless_a_step_matches_better_by_more_than_it():
     from dptracker_core.tracker.appearance import AppearancePrior, grey_levels
 
@@ -344,15 +396,34 @@ def test_scale_margin_keeps_the_size_unless_a_step_matches_better_by_more_than_i
     prior = AppearancePrior(image, (150, 60, 40, 30))
     zoomed = grey_levels(cv2.resize(image, None, fx=1.1, fy=1.1, interpolation=cv2.INTER_LINEAR))
     centre, size = (170 * 1.1, 75 * 1.1), (40, 30)
-    stepped, best = prior.best_scale(zoomed, centre, size, (1 / 1.05, 1.0, 1.05))
-    _, unstepped = prior.best_scale(zoomed, centre, size, (1.0,))
+    stepped, best, _ = prior.best_scale(zoomed, centre, size, (1 / 1.05, 1.0, 1.05))
+    _, unstepped, _ = prior.best_scale(zoomed, centre, size, (1.0,))
     gain = best - unstepped
     assert stepped == 1.05 and gain > 0.01
-    assert prior.best_scale(zoomed, centre, size, (1 / 1.05, 1.0, 1.05), margin=0.5 * gain) == (1.05, best)
+    assert prior.best_scale(zoomed, centre, size, (1 / 1.05, 1.0, 1.05), margin=0.5 * gain)[:2] == (1.05, best)
     # A margin above the gain keeps the size; the match reported is still the best of any size.
-    assert prior.best_scale(zoomed, centre, size, (1 / 1.05, 1.0, 1.05), margin=2.0 * gain) == (1.0, best)
+    assert prior.best_scale(zoomed, centre, size, (1 / 1.05, 1.0, 1.05), margin=2.0 * gain)[:2] == (1.0, best)
     with pytest.raises(ValueError, match="appearance_scale_margin"):
         TrackerConfig(appearance_scale_margin=-0.1)
+
+
+def test_appearance_blur_keeps_the_match_under_sensor_noise():
+    from dptracker_core.tracker.appearance import AppearancePrior, grey_levels
+
+    image = _textured(256, 256, 3)
+    noise = np.random.default_rng(5).normal(0.0, 70.0, image.shape)
+    noisy = np.clip(image + noise, 0, 255).astype(np.uint8)      # a night frame's sensor noise
+    box, size = (150, 60, 40, 30), (40, 30)
+    sharp, smoothed = AppearancePrior(image, box), AppearancePrior(image, box, blur=2.0)
+    assert np.array_equal(sharp.crop_levels(noisy), grey_levels(noisy))   # 0: matched as it is
+    at_target = {}
+    for name, prior in (("sharp", sharp), ("smoothed", smoothed)):
+        scores = prior.cell_scores(prior.crop_levels(noisy), size, 16)
+        assert np.unravel_index(int(scores.argmax()), (16, 16)) == (4, 10)
+        at_target[name] = float(scores[0, 0, 4, 10])
+    assert at_target["smoothed"] > at_target["sharp"] + 0.2
+    with pytest.raises(ValueError, match="appearance_blur"):
+        TrackerConfig(appearance_blur=-1.0)
 
 
 def test_appearance_prior_learns_the_targets_current_look_at_its_rate():

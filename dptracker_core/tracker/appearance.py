@@ -55,8 +55,22 @@ class AppearancePrior:
     """The target's look (its first frame's, unless ``learn`` blends in later ones), matched against
     each search crop."""
 
-    def __init__(self, image: np.ndarray, box: Sequence[float]):
+    def __init__(self, image: np.ndarray, box: Sequence[float], blur: float = 0.0):
         self.template = _box_grey_levels(image, box)
+        # Gaussian sigma in crop pixels, on crop and template alike before they are matched: sensor
+        # noise at night decorrelates single pixels, not the target's shape, so smoothing both makes
+        # the match say more about where and how large the target is. 0 = matched as they are.
+        self.blur = blur
+
+    def crop_levels(self, patch: np.ndarray) -> np.ndarray:
+        """A search crop (HxWx3 uint8) as the grey levels this prior matches against."""
+        return self._smoothed(grey_levels(patch))
+
+    def _smoothed(self, levels: np.ndarray) -> np.ndarray:
+        return cv2.GaussianBlur(levels, (0, 0), self.blur) if self.blur > 0.0 else levels
+
+    def _template_at(self, size: tuple[float, float], limit: int) -> np.ndarray:
+        return self._smoothed(_resized(self.template, size, limit))
 
     def learn(self, image: np.ndarray, box: Sequence[float], rate: float) -> None:
         """Blend the target as it looks now (``box`` on ``image``) into the template, at ``rate``: a
@@ -67,11 +81,11 @@ class AppearancePrior:
 
     def cell_scores(self, crop: np.ndarray, box_size: tuple[float, float], grid: int) -> torch.Tensor:
         """(1, 1, grid, grid): for each cell of the score map of ``crop`` (a search crop's
-        ``grey_levels``), the best correlation in [-1, 1] of the template, resized to ``box_size``
+        ``crop_levels``), the best correlation in [-1, 1] of the template, resized to ``box_size``
         (crop pixels), centred in that cell; 0 everywhere when the template cannot be matched at that
         size."""
         side = crop.shape[0]
-        template = _resized(self.template, box_size, side)
+        template = self._template_at(box_size, side)
         th, tw = template.shape
         if tw == side or th == side or float(template.std()) < 1e-3:
             return torch.zeros(1, 1, grid, grid)
@@ -85,24 +99,29 @@ class AppearancePrior:
         return torch.from_numpy(np.clip(best, -1.0, 1.0)).view(1, 1, grid, grid)
 
     def best_scale(self, crop: np.ndarray, centre: tuple[float, float], box_size: tuple[float, float],
-                   scales: tuple[float, ...], reach: int = 4, margin: float = 0.0) -> tuple[float, float]:
+                   scales: tuple[float, ...], reach: int = 4,
+                   margin: float = 0.0) -> tuple[float, float, tuple[float, float]]:
         """Of ``scales``, the one at which the template, resized to ``box_size`` times it (crop pixels),
-        matches ``crop`` (a search crop's ``grey_levels``) best within ``reach`` pixels of ``centre``,
-        a scale other than 1 only where it matches by more than ``margin`` better; and the best match
-        of any scale. (1, -1) when none can be matched."""
+        matches ``crop`` (a search crop's ``crop_levels``) best within ``reach`` pixels of ``centre``,
+        a scale other than 1 only where it matches by more than ``margin`` better; the best match
+        of any scale; and where, at the chosen scale, the template's centre matched best.
+        (1, -1, ``centre``) when none can be matched."""
         side = crop.shape[0]
-        best_match, best_score, best_scale = -1.0, -np.inf, 1.0
+        best_match, best_score, best_scale, best_centre = -1.0, -np.inf, 1.0, centre
         for scale in scales:
-            template = _resized(self.template, (box_size[0] * scale, box_size[1] * scale), side)
+            template = self._template_at((box_size[0] * scale, box_size[1] * scale), side)
             th, tw = template.shape
-            x1 = max(0, round(centre[0] - tw / 2) - reach)
-            y1 = max(0, round(centre[1] - th / 2) - reach)
+            left, top = round(centre[0] - tw / 2), round(centre[1] - th / 2)   # the template at centre
+            x1, y1 = max(0, left - reach), max(0, top - reach)
             region = crop[y1:min(side, y1 + th + 2 * reach), x1:min(side, x1 + tw + 2 * reach)]
             if region.shape[0] < th or region.shape[1] < tw or float(template.std()) < 1e-3:
                 continue
-            match = float(_correlation(region, template).max())
+            correlation = _correlation(region, template)
+            row, column = np.unravel_index(int(correlation.argmax()), correlation.shape)
+            match = float(correlation[row, column])
             best_match = max(best_match, match)
             score = match if scale == 1.0 else match - margin
             if score > best_score:
                 best_score, best_scale = score, scale
-        return best_scale, best_match
+                best_centre = (centre[0] + x1 + column - left, centre[1] + y1 + row - top)
+        return best_scale, best_match, best_centre

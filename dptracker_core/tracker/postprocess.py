@@ -54,6 +54,15 @@ def damp_size(previous: Sequence[float], box: Sequence[float], rate: float) -> l
     return resize_about_centre(box, width, height)
 
 
+def damp_aspect(previous: Sequence[float], box: Sequence[float], rate: float) -> list[float]:
+    """``box`` about its centre with its area kept and its aspect ratio (w/h) moved only ``rate`` of
+    the way (in log scale) from ``previous``'s, so that the shape can settle slower than the scale
+    (rate 1 = ``box``, 0 = ``previous``'s shape)."""
+    area = box[2] * box[3]
+    aspect = (previous[2] / previous[3]) ** (1.0 - rate) * (box[2] / box[3]) ** rate
+    return resize_about_centre(box, math.sqrt(area * aspect), math.sqrt(area / aspect))
+
+
 def bound_size(initial: Sequence[float], box: Sequence[float], factor: float) -> list[float]:
     """``box`` about its centre with its width and height each kept within 1/``factor`` .. ``factor``
     times ``initial``'s: SiamFC's bounds on the target's scale, relative to the first frame."""

@@ -28,12 +28,13 @@ import torch
 from ..crop import Crop, normalize, sample_target
 from ..model import CheckpointError, DPTracker, build_model, load_checkpoint, read_checkpoint
 from ..model.config import PATCH_SIZE, SEARCH_FACTOR, SEARCH_SIZE, TEMPLATE_FACTOR, TEMPLATE_SIZE
-from .appearance import AppearancePrior, grey_levels
+from .appearance import AppearancePrior
 from .backends import InferenceBackend, TorchBackend
 from .paths import AUTO, InferencePath, choose_path, inference_threads
 from .postprocess import (
     bound_size,
     clip_box,
+    damp_aspect,
     damp_size,
     hann_window,
     map_box_back,
@@ -85,6 +86,11 @@ class TrackerConfig:
     # score, so that a doubtful frame keeps the size it had.
     scale_penalty: float = 0.0
     size_rate_by_score: bool = False
+    # 1 = the shape moves with the size, as above. Below 1 the aspect ratio alone moves only this share
+    # of the way further (``postprocess.damp_aspect``; 0 keeps the first frame's shape), for weights
+    # whose size branch pulls every box towards a square: their scale is right more often than
+    # their shape.
+    aspect_update_rate: float = 1.0
     # 0 = no bound. Otherwise the box's width and height each stay within 1/this .. this times the
     # first frame's (``postprocess.bound_size``, SiamFC's scale bounds): weights whose size branch
     # over-predicts grow the box a little every frame, and the damping only slows that down.
@@ -116,6 +122,11 @@ class TrackerConfig:
     # than this correlation better than the box's own size (SiamFC's and DSST's scale penalty): on a
     # noisy night frame the sizes' matches differ by noise, and each noisy step walks the size away.
     appearance_scale_margin: float = 0.0
+    # False = the centre stays the network's. True: where the scale search steps (its match passes the
+    # gate above), the box's centre also moves to where the template matched best, within 4 crop
+    # pixels of it: a correlation tracker's fine localisation on top of the network's coarse one, for
+    # a network whose box lags behind a target that moves fast.
+    appearance_centre_refine: bool = False
     # 1 = the prior weighs in every frame. Below 1 it weighs in only after a frame whose official peak
     # score was below this: where the network is sure of its target (a car at night), the prior can
     # only pull the peak towards a look-alike; where it is not (a patch of a photograph), it helps.
@@ -124,10 +135,16 @@ class TrackerConfig:
     # tracked box is blended into it at this rate (a correlation filter's learning rate: CSRT's is
     # 0.02), so that a look that changes along the track (a car crossing light pools) stays matched.
     appearance_learning_rate: float = 0.0
+    # 0 = the prior matches grey levels as they are. Otherwise crop and template are both smoothed
+    # with a Gaussian of this sigma (search-crop pixels) first, so that night noise moves the match
+    # less than the target does.
+    appearance_blur: float = 0.0
 
     def __post_init__(self):
         if self.max_size_change != 0.0 and self.max_size_change < 1.0:
             raise ValueError(f"max_size_change must be 0 (no bound) or at least 1, got {self.max_size_change}")
+        if not 0.0 <= self.aspect_update_rate <= 1.0:
+            raise ValueError(f"aspect_update_rate must be in [0, 1], got {self.aspect_update_rate}")
         if not 0.0 < self.size_update_rate <= 1.0:
             raise ValueError(f"size_update_rate must be in (0, 1], got {self.size_update_rate}")
         if self.scale_penalty < 0.0:
@@ -146,6 +163,8 @@ class TrackerConfig:
             raise ValueError(f"appearance_scale_margin must be in [0, 2], got {self.appearance_scale_margin}")
         if not 0.0 < self.appearance_max_score <= 1.0:
             raise ValueError(f"appearance_max_score must be in (0, 1], got {self.appearance_max_score}")
+        if not 0.0 <= self.appearance_blur <= 10.0:
+            raise ValueError(f"appearance_blur must be in [0, 10], got {self.appearance_blur}")
         if not 0.0 <= self.appearance_learning_rate <= 1.0:
             raise ValueError(f"appearance_learning_rate must be in [0, 1], got {self.appearance_learning_rate}")
 
@@ -362,7 +381,8 @@ class Tracker:
         self._check_image(image, color)
         box = _check_box(box, image.shape[1], image.shape[0])
         self._set_template(image, box, color)
-        self._appearance = AppearancePrior(image, box) if self.config.appearance_weight > 0 else None
+        self._appearance = (AppearancePrior(image, box, self.config.appearance_blur)
+                            if self.config.appearance_weight > 0 else None)
         self._ce_mask = self.backend.ce_template_mask()
         self._image_shape = image.shape
         self.state = list(box)
@@ -390,7 +410,7 @@ class Tracker:
         started = time.perf_counter()
         crop = sample_target(image, self.state, self._search_factor(), self.config.search_size)
         search = self.network_input(crop.patch, color)
-        grey = grey_levels(crop.patch) if self._appearance is not None else None   # for the prior
+        grey = self._appearance.crop_levels(crop.patch) if self._appearance is not None else None
         window = self._peak_window(crop, grey)
         cropped = time.perf_counter()
         peak = self.backend.predict(self._template, search, self._ce_mask, window)
@@ -404,6 +424,8 @@ class Tracker:
         rate = self._size_rate(box, peak.score_map, chosen)
         if rate < 1.0:
             box = damp_size(self.state, box, rate)
+        if self.config.aspect_update_rate < 1.0:
+            box = damp_aspect(self.state, box, self.config.aspect_update_rate)
         if self._appearance is not None and self.config.appearance_scale_step > 0.0:
             box = self._rescaled_by_appearance(box, crop, grey)
         if self.config.max_size_change > 0.0:
@@ -432,11 +454,16 @@ class Tracker:
         step = 1.0 + self.config.appearance_scale_step
         factor = crop.resize_factor
         centre = ((box[0] + 0.5 * box[2] - crop.x1) * factor, (box[1] + 0.5 * box[3] - crop.y1) * factor)
-        scale, match = self._appearance.best_scale(grey, centre, (box[2] * factor, box[3] * factor),
-                                                   (1.0 / step, 1.0, step), margin=self.config.appearance_scale_margin)
+        scale, match, matched = self._appearance.best_scale(grey, centre, (box[2] * factor, box[3] * factor),
+                                                            (1.0 / step, 1.0, step),
+                                                            margin=self.config.appearance_scale_margin)
         if match < self.config.appearance_scale_min_match:
             return list(box)
-        return resize_about_centre(box, box[2] * scale, box[3] * scale)
+        rescaled = resize_about_centre(box, box[2] * scale, box[3] * scale)
+        if self.config.appearance_centre_refine:
+            rescaled[0] += (matched[0] - centre[0]) / factor
+            rescaled[1] += (matched[1] - centre[1]) / factor
+        return rescaled
 
     def _size_rate(self, box: Sequence[float], score_map: torch.Tensor, chosen: int) -> float:
         """How far this frame's size moves to the network's (``TrackerConfig``'s size fields); the
