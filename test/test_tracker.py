@@ -373,20 +373,22 @@ def test_scale_search_reports_where_the_template_matched_best_within_its_reach()
     assert match < 0.99 and np.abs(np.subtract(matched, (160.0, 75.0))).max() <= 4.0
 
 
-def test_appearance_centre_refine_moves_the_box_by_the_templates_best_match(reference_frames, reference_init_box):
+def test_appearance_centre_rate_moves_the_box_towards_the_templates_best_match(reference_frames, reference_init_box):
     model = reference_model("t")
-    boxes = []
-    for refine in (False, True):
+    boxes = {}
+    for rate in (0.0, 0.5, 1.0):
         tracker = Tracker(model, config=TrackerConfig(appearance_weight=3.0, appearance_scale_step=0.03,
-                                                      appearance_centre_refine=refine))
+                                                      appearance_centre_rate=rate))
         tracker.initialize(reference_frames[0], reference_init_box)
         crop = sample_target(reference_frames[1], tracker.state, tracker.config.search_factor,
                              tracker.config.search_size)
-        boxes.append(np.array(tracker.track(reference_frames[1]).box))
-    searched, refined = boxes
-    np.testing.assert_allclose(refined[2:], searched[2:])                  # the same size
-    shift = np.abs(refined[:2] - searched[:2]).max()
-    assert 0.0 < shift <= 4.5 / crop.resize_factor                        # moved, by at most the reach
+        boxes[rate] = np.array(tracker.track(reference_frames[1]).box)
+    np.testing.assert_allclose(boxes[1.0][2:], boxes[0.0][2:])            # the same size
+    shift = boxes[1.0][:2] - boxes[0.0][:2]
+    assert 0.0 < np.abs(shift).max() <= 4.5 / crop.resize_factor          # moved, by at most the reach
+    np.testing.assert_allclose(boxes[0.5][:2] - boxes[0.0][:2], 0.5 * shift, atol=1e-6)
+    with pytest.raises(ValueError, match="appearance_centre_rate"):
+        TrackerConfig(appearance_centre_rate=2.0)
 
 
 def test_scale_margin_keeps_the_size_unless_a_step_matches_better_by_more_than_it():

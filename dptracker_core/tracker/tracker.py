@@ -122,11 +122,12 @@ class TrackerConfig:
     # than this correlation better than the box's own size (SiamFC's and DSST's scale penalty): on a
     # noisy night frame the sizes' matches differ by noise, and each noisy step walks the size away.
     appearance_scale_margin: float = 0.0
-    # False = the centre stays the network's. True: where the scale search steps (its match passes the
-    # gate above), the box's centre also moves to where the template matched best, within 4 crop
-    # pixels of it: a correlation tracker's fine localisation on top of the network's coarse one, for
-    # a network whose box lags behind a target that moves fast.
-    appearance_centre_refine: bool = False
+    # 0 = the centre stays the network's. Otherwise, where the scale search steps (its match passes
+    # the gate above), the box's centre also moves this share of the way to where the template matched
+    # best, within 4 crop pixels of it: a correlation tracker's fine localisation on top of the
+    # network's coarse one, for a network whose box lags behind a target that moves fast; below 1, a
+    # wrong match moves the box less.
+    appearance_centre_rate: float = 0.0
     # 1 = the prior weighs in every frame. Below 1 it weighs in only after a frame whose official peak
     # score was below this: where the network is sure of its target (a car at night), the prior can
     # only pull the peak towards a look-alike; where it is not (a patch of a photograph), it helps.
@@ -163,6 +164,8 @@ class TrackerConfig:
             raise ValueError(f"appearance_scale_margin must be in [0, 2], got {self.appearance_scale_margin}")
         if not 0.0 < self.appearance_max_score <= 1.0:
             raise ValueError(f"appearance_max_score must be in (0, 1], got {self.appearance_max_score}")
+        if not 0.0 <= self.appearance_centre_rate <= 1.0:
+            raise ValueError(f"appearance_centre_rate must be in [0, 1], got {self.appearance_centre_rate}")
         if not 0.0 <= self.appearance_blur <= 10.0:
             raise ValueError(f"appearance_blur must be in [0, 10], got {self.appearance_blur}")
         if not 0.0 <= self.appearance_learning_rate <= 1.0:
@@ -460,9 +463,9 @@ class Tracker:
         if match < self.config.appearance_scale_min_match:
             return list(box)
         rescaled = resize_about_centre(box, box[2] * scale, box[3] * scale)
-        if self.config.appearance_centre_refine:
-            rescaled[0] += (matched[0] - centre[0]) / factor
-            rescaled[1] += (matched[1] - centre[1]) / factor
+        rate = self.config.appearance_centre_rate
+        rescaled[0] += rate * (matched[0] - centre[0]) / factor
+        rescaled[1] += rate * (matched[1] - centre[1]) / factor
         return rescaled
 
     def _size_rate(self, box: Sequence[float], score_map: torch.Tensor, chosen: int) -> float:
