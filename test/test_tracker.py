@@ -371,6 +371,10 @@ def test_scale_search_reports_where_the_template_matched_best_within_its_reach()
     # Beyond the reach it cannot get there: it answers within 4 pixels of the guess.
     _, match, matched = prior.best_scale(crop, (160.0, 75.0), (40, 30), (1.0,))
     assert match < 0.99 and np.abs(np.subtract(matched, (160.0, 75.0))).max() <= 4.0
+    # Nor where the crop's edge cuts the search short on one side: the target lies 9 pixels right.
+    edge = AppearancePrior(image, (10, 60, 40, 30))                        # centred at (30, 75)
+    _, _, matched = edge.best_scale(crop, (21.0, 75.0), (40, 30), (1.0,))
+    assert np.abs(np.subtract(matched, (21.0, 75.0))).max() <= 4.0
 
 
 def test_appearance_centre_rate_moves_the_box_towards_the_templates_best_match(reference_frames, reference_init_box):

@@ -113,7 +113,7 @@ class AppearancePrior:
             th, tw = template.shape
             left, top = round(centre[0] - tw / 2), round(centre[1] - th / 2)   # the template at centre
             x1, y1 = max(0, left - reach), max(0, top - reach)
-            region = crop[y1:min(side, y1 + th + 2 * reach), x1:min(side, x1 + tw + 2 * reach)]
+            region = crop[y1:min(side, top + th + reach), x1:min(side, left + tw + reach)]
             if region.shape[0] < th or region.shape[1] < tw or float(template.std()) < 1e-3:
                 continue
             correlation = _correlation(region, template)
