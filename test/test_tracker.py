@@ -380,19 +380,24 @@ def test_scale_search_reports_where_the_template_matched_best_within_its_reach()
 def test_appearance_centre_rate_moves_the_box_towards_the_templates_best_match(reference_frames, reference_init_box):
     model = reference_model("t")
     boxes = {}
-    for rate in (0.0, 0.5, 1.0):
+    for rate, centre_gate in ((0.0, -1.0), (0.5, -1.0), (1.0, -1.0), (1.0, 1.0)):
         tracker = Tracker(model, config=TrackerConfig(appearance_weight=3.0, appearance_scale_step=0.03,
-                                                      appearance_centre_rate=rate))
+                                                      appearance_centre_rate=rate,
+                                                      appearance_centre_min_match=centre_gate))
         tracker.initialize(reference_frames[0], reference_init_box)
         crop = sample_target(reference_frames[1], tracker.state, tracker.config.search_factor,
                              tracker.config.search_size)
-        boxes[rate] = np.array(tracker.track(reference_frames[1]).box)
+        boxes[rate, centre_gate] = np.array(tracker.track(reference_frames[1]).box)
+    np.testing.assert_allclose(boxes[1.0, 1.0], boxes[0.0, -1.0])           # no match is that sure
+    boxes = {rate: box for (rate, centre_gate), box in boxes.items() if centre_gate == -1.0}
     np.testing.assert_allclose(boxes[1.0][2:], boxes[0.0][2:])            # the same size
     shift = boxes[1.0][:2] - boxes[0.0][:2]
     assert 0.0 < np.abs(shift).max() <= 4.5 / crop.resize_factor          # moved, by at most the reach
     np.testing.assert_allclose(boxes[0.5][:2] - boxes[0.0][:2], 0.5 * shift, atol=1e-6)
     with pytest.raises(ValueError, match="appearance_centre_rate"):
         TrackerConfig(appearance_centre_rate=2.0)
+    with pytest.raises(ValueError, match="appearance_centre_min_match"):
+        TrackerConfig(appearance_centre_min_match=1.5)
 
 
 def test_scale_margin_keeps_the_size_unless_a_step_matches_better_by_more_than_it():

@@ -128,6 +128,10 @@ class TrackerConfig:
     # network's coarse one, for a network whose box lags behind a target that moves fast; below 1, a
     # wrong match moves the box less.
     appearance_centre_rate: float = 0.0
+    # -1 = the centre moves wherever the scale search steps. Otherwise only where the template's best
+    # match is also at least this: a wrong place costs more than a wrong size, so the centre may ask
+    # for a surer match than the size does.
+    appearance_centre_min_match: float = -1.0
     # 1 = the prior weighs in every frame. Below 1 it weighs in only after a frame whose official peak
     # score was below this: where the network is sure of its target (a car at night), the prior can
     # only pull the peak towards a look-alike; where it is not (a patch of a photograph), it helps.
@@ -166,6 +170,8 @@ class TrackerConfig:
             raise ValueError(f"appearance_max_score must be in (0, 1], got {self.appearance_max_score}")
         if not 0.0 <= self.appearance_centre_rate <= 1.0:
             raise ValueError(f"appearance_centre_rate must be in [0, 1], got {self.appearance_centre_rate}")
+        if not -1.0 <= self.appearance_centre_min_match <= 1.0:
+            raise ValueError(f"appearance_centre_min_match must be in [-1, 1], got {self.appearance_centre_min_match}")
         if not 0.0 <= self.appearance_blur <= 10.0:
             raise ValueError(f"appearance_blur must be in [0, 10], got {self.appearance_blur}")
         if not 0.0 <= self.appearance_learning_rate <= 1.0:
@@ -463,7 +469,7 @@ class Tracker:
         if match < self.config.appearance_scale_min_match:
             return list(box)
         rescaled = resize_about_centre(box, box[2] * scale, box[3] * scale)
-        rate = self.config.appearance_centre_rate
+        rate = self.config.appearance_centre_rate if match >= self.config.appearance_centre_min_match else 0.0
         rescaled[0] += rate * (matched[0] - centre[0]) / factor
         rescaled[1] += rate * (matched[1] - centre[1]) / factor
         return rescaled
