@@ -121,20 +121,31 @@ class GimbalCamera:
         view = self.sequence.gimbal_view(pan, tilt)
         image, box = self.sequence.frame(index, view), self.sequence.box(index, view)
         header = Header(stamp=self.node.get_clock().now().to_msg(), frame_id=OPTICAL_FRAME)
-        self.info_publisher.publish(camera_info(self.sequence, header))
-        self.image_publisher.publish(frame_to_image(image, "rgb", header))
         truth = Track(header=header, state=Track.STATE_TRACKING)
         truth.x, truth.y, truth.width, truth.height = (float(v) for v in box)
-        self.truth_publisher.publish(truth)
+        self._sent = ((self.info_publisher, camera_info(self.sequence, header)),
+                      (self.image_publisher, frame_to_image(image, "rgb", header)), (self.truth_publisher, truth))
+        self._send_again()
         return header, box
+
+    def _send_again(self) -> None:
+        """Publish the last frame's messages (again)."""
+        for publisher, message in self._sent:
+            publisher.publish(message)
 
     def _initialize(self, header: Header, box: np.ndarray) -> None:
         """Start the track on the first frame once the node has it, as a ground station would."""
         stamp = stamp_to_ns(header.stamp)
-        deadline = time.monotonic() + 30
+        started = time.monotonic()
+        resent = started
         while stamp not in self.tracks:
-            if time.monotonic() > deadline:
+            if time.monotonic() > started + 30:
                 raise DemoError("no Track of the first frame within 30 s")
+            # Images are best effort: a first frame sent before the node's reader has matched the
+            # camera's writer is lost, so it goes again each second, as a camera keeps sending.
+            if time.monotonic() > resent + 1.0:
+                self._send_again()
+                resent = time.monotonic()
             self.spin(0.02)
         request = InitTrack.Request(header=header)
         request.x, request.y, request.width, request.height = (float(v) for v in box)
