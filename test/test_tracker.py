@@ -19,7 +19,7 @@ from dptracker_core.tracker import (
     set_torch_threads,
     stored_tracker_config,
 )
-from dptracker_core.tracker.postprocess import bound_size, damp_aspect, damp_size, size_change_penalty
+from dptracker_core.tracker.postprocess import bound_size, clip_box, damp_aspect, damp_size, size_change_penalty
 
 from reference_data import reference_model, reference_path, run_sequence
 
@@ -225,6 +225,12 @@ def test_max_size_change_bounds_the_tracked_size_and_leaves_the_centre(reference
     assert not np.allclose(ours[2:], network[2:])           # the network's size was outside the bound
     with pytest.raises(ValueError, match="max_size_change"):
         TrackerConfig(max_size_change=0.5)
+
+
+def test_clip_margin_keeps_at_least_one_pixel_of_the_box_on_the_image():
+    assert clip_box([700.0, 500.0, 40.0, 30.0], 480, 640, margin=1)[2:] == [1, 1]
+    with pytest.raises(ValueError, match="clip_margin"):
+        TrackerConfig(clip_margin=0)
 
 
 def test_size_change_penalty_is_one_without_change_and_falls_with_scale_and_aspect_change():

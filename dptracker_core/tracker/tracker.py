@@ -146,6 +146,9 @@ class TrackerConfig:
     appearance_blur: float = 0.0
 
     def __post_init__(self):
+        if self.clip_margin < 1:
+            # A box clipped to no pixels has no size to search at next frame (nor a target for the prior).
+            raise ValueError(f"clip_margin must be at least 1 pixel, got {self.clip_margin}")
         if self.max_size_change != 0.0 and self.max_size_change < 1.0:
             raise ValueError(f"max_size_change must be 0 (no bound) or at least 1, got {self.max_size_change}")
         if not 0.0 <= self.aspect_update_rate <= 1.0:
