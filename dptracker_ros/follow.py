@@ -90,6 +90,7 @@ class GimbalCamera:
         self.init_client = self.node.create_client(InitTrack, "/dptracker/initialize")
         self.node.create_subscription(Vector3Stamped, RATE_TOPIC, self._on_command, 1)
         self._command: tuple[float, float, float] | None = None   # pan rate, tilt rate, received (monotonic)
+        self._sent: tuple = ()   # (publisher, message) of the last frame, for ``_send_again``
         self.tracks = monitor.tracks
 
     def _on_command(self, msg: Vector3Stamped) -> None:
@@ -141,8 +142,9 @@ class GimbalCamera:
         while stamp not in self.tracks:
             if time.monotonic() > started + 30:
                 raise DemoError("no Track of the first frame within 30 s")
-            # Images are best effort: a first frame sent before the node's reader has matched the
-            # camera's writer is lost, so it goes again each second, as a camera keeps sending.
+            # The first frame can be lost while the node is still matching the camera's writer (seen
+            # under load: the node's graph showed no image publisher), so it goes again each second,
+            # as a camera keeps sending.
             if time.monotonic() > resent + 1.0:
                 self._send_again()
                 resent = time.monotonic()

@@ -167,14 +167,17 @@ def test_damp_size_keeps_the_centre_and_interpolates_the_size_in_log_scale():
     np.testing.assert_allclose(damp_size(previous, box, 1.0), box)
 
 
+def _second_frame_box(model, config, frames, init_box):
+    """The second frame's box from a tracker with ``config`` on ``model``."""
+    tracker = Tracker(model, config=config)
+    tracker.initialize(frames[0], init_box)
+    return np.array(tracker.track(frames[1]).box)
+
+
 def _official_and_configured_first_boxes(config, frames, init_box):
     """The second frame's box from the official tracker and from one with ``config``."""
     model = reference_model("t")
-    boxes = []
-    for tracker in (Tracker(model), Tracker(model, config=config)):
-        tracker.initialize(frames[0], init_box)
-        boxes.append(np.array(tracker.track(frames[1]).box))
-    return boxes
+    return [_second_frame_box(model, TrackerConfig(), frames, init_box), _second_frame_box(model, config, frames, init_box)]
 
 
 def test_size_update_rate_damps_the_networks_size_and_not_its_centre(reference_frames, reference_init_box):
@@ -387,13 +390,10 @@ def test_appearance_centre_rate_moves_the_box_towards_the_templates_best_match(r
     model = reference_model("t")
     boxes = {}
     for rate, centre_gate in ((0.0, -1.0), (0.5, -1.0), (1.0, -1.0), (1.0, 1.0)):
-        tracker = Tracker(model, config=TrackerConfig(appearance_weight=3.0, appearance_scale_step=0.03,
-                                                      appearance_centre_rate=rate,
-                                                      appearance_centre_min_match=centre_gate))
-        tracker.initialize(reference_frames[0], reference_init_box)
-        crop = sample_target(reference_frames[1], tracker.state, tracker.config.search_factor,
-                             tracker.config.search_size)
-        boxes[rate, centre_gate] = np.array(tracker.track(reference_frames[1]).box)
+        config = TrackerConfig(appearance_weight=3.0, appearance_scale_step=0.03, appearance_centre_rate=rate,
+                               appearance_centre_min_match=centre_gate)
+        boxes[rate, centre_gate] = _second_frame_box(model, config, reference_frames, reference_init_box)
+    crop = sample_target(reference_frames[1], reference_init_box, config.search_factor, config.search_size)
     np.testing.assert_allclose(boxes[1.0, 1.0], boxes[0.0, -1.0])           # no match is that sure
     boxes = {rate: box for (rate, centre_gate), box in boxes.items() if centre_gate == -1.0}
     np.testing.assert_allclose(boxes[1.0][2:], boxes[0.0][2:])            # the same size
