@@ -1,8 +1,10 @@
 # The bundled DPTracker-T continued at the bundled run's own peak learning rate (3e-4, where earlier
 # continuations took 1e-4): the train_negatives.yaml mixture (real scenes 3 with region look-alikes,
 # synthetic city 1), new scene seeds, 30-iteration warm-up, cosine to 5 % over 700 iterations (11,200
-# pairs, about 70 minutes of one CPU thread in fp32), every epoch kept. Its cut-out twin for the model
-# card's soup: scene.paste_probability 1.0, seed 52, scene seed 1820000. Image root: --root real_scenes=DIR.
+# pairs, about 70 minutes of one CPU thread in fp32), every epoch kept. Its cut-out twin for the
+# bundled model's soup: scene.paste_probability 1.0, seed 52, scene seed 1820000; tools/train_bundled_model.sh
+# runs both from the real-scene model (model.pretrained), as the bundled file is now their mean.
+# Image root: --root real_scenes=DIR.
 # Held out, never trained on: the package mate-backgrounds, tuxpaint's vehicles/ and people/ stamps,
 # the photographs of the validation-only packages lomiri-wallpapers-16.04 and -20.04, and the Debian
 # packages python3-mecavideo, node-opencv and opencv-doc.
