@@ -1,7 +1,10 @@
 """The network against the official code's reference outputs, and its failure modes."""
+import ast
 import math
 import os
+import pathlib
 import pickle
+import re
 
 import numpy as np
 import pytest
@@ -134,6 +137,15 @@ def test_bundled_checkpoint_loads_into_build_model_t():
     load_checkpoint(model, bundled_checkpoint("t"))
     out = model(torch.zeros(1, 3, 128, 128), torch.zeros(1, 3, 256, 256))
     assert torch.isfinite(out["score_map"]).all()
+
+
+def test_rebuild_script_stores_the_bundled_models_tracker_settings():
+    """tools/train_bundled_model.sh's last export writes the settings the shipped file carries."""
+    from dptracker_core.assets import bundled_checkpoint
+    from dptracker_core.tracker import TrackerConfig, stored_tracker_config
+    script = (pathlib.Path(__file__).resolve().parent.parent / "tools" / "train_bundled_model.sh").read_text()
+    exported = ast.literal_eval(re.findall(r'"(\{[^"]*\})"', script.split("dptracker_core/assets/dptracker_t_bundled.pth")[-1])[0])
+    assert TrackerConfig(**exported) == stored_tracker_config(bundled_checkpoint("t"))
 
 
 def test_parameter_counts_match_official(variant):

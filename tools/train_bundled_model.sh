@@ -8,8 +8,8 @@
 #   4. two continuations of it at lr 3e-4 (config/train_high_lr.yaml: the region look-alike mixture,
 #      and its cut-out twin), about 70 min of one CPU thread each; they run side by side;
 #   5. the fp16 export of the two final weights averaged, without the training-only MINE network, with
-#      the tracker settings chosen on the validation sets (size_update_rate 0.1, appearance_weight 3:
-#      tools/eval_bundled_model.py --validation, docs/model-card.md).
+#      the tracker settings chosen on the validation sets (size damping, appearance prior, gated scale
+#      search, size bounds, centre refinement: tools/eval_bundled_model.py --validation, docs/model-card.md).
 # Every training step is time-boxed and resumable: rerun this script to continue after an interruption.
 # CPU threads per run: TRAIN_THREADS (default 1, as the shipped model was trained).
 set -euo pipefail
@@ -50,5 +50,5 @@ cutouts=$!
 wait "$mixture"
 wait "$cutouts"
 export_weights dptracker_core/assets/dptracker_t_bundled.pth \
-    "{'size_update_rate': 0.1, 'appearance_weight': 3.0}" \
+    "{'size_update_rate': 0.1, 'appearance_weight': 3.0, 'appearance_scale_step': 0.03, 'appearance_scale_min_match': 0.5, 'max_size_change': 2.0, 'appearance_centre_rate': 1.0, 'appearance_centre_min_match': 0.7}" \
     "$OUT/mixture/checkpoints/last.pth.tar" "$OUT/cutouts/checkpoints/last.pth.tar"
