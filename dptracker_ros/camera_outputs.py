@@ -4,7 +4,8 @@
 Track the node publishes, publishes with the image's header:
 
 - ``~/target_direction`` (Vector3Stamped): the unit ray to the box centre in the optical frame, while
-  the track is TRACKING and a usable CameraInfo came;
+  the track is TRACKING, a usable CameraInfo came and it gives a meaningful ray at the box centre
+  (``camera_geometry.direction``; /diagnostics says why when not);
 - ``~/target_offset`` (PointStamped): the box centre from the principal point in half image sizes,
   while TRACKING (the image centre stands in for the principal point without a calibration);
 - ``~/markers`` (ImageMarker): the box as a closed line strip while TRACKING or LOST, and a REMOVE of
@@ -27,7 +28,7 @@ from dptracker_interfaces.msg import Track
 
 from . import camera_geometry as geometry
 from .conversions import stamp_to_ns
-from .levels import ERROR, OK
+from .levels import ERROR, OK, WARN
 
 TARGET_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 MARKER_NS = "dptracker"
@@ -70,7 +71,9 @@ class CameraOutputs:
         self.publishers = [self.direction_publisher, self.offset_publisher, self.marker_publisher]
         self._ring = geometry.CameraInfoRing()
         self._lock = threading.Lock()
-        self._mismatch: str | None = None   # why the last frame's CameraInfo did not fit it (worker sets)
+        self._image_size: tuple[int, int] | None = None   # the last frame's, any track state (worker sets)
+        # (calibration, why): the last TRACKING frame got no direction from that calibration (worker sets)
+        self._ray_problem: tuple[geometry.Calibration, str] | None = None
         self._marker_id = 0                  # the last box marker's id, worker only; 0: none shown
 
     def recorded_topics(self) -> dict[str, str]:
@@ -89,12 +92,22 @@ class CameraOutputs:
         """Level and the ``camera_info`` value for /diagnostics."""
         latest = self._ring.latest()
         with self._lock:
-            mismatch = self._mismatch
+            image_size, ray_problem = self._image_size, self._ray_problem
         if latest is None:
             return OK, f"none received on {self.camera_info_topic} (target_direction not published)"
-        reason = str(latest) if isinstance(latest, geometry.CalibrationError) else mismatch
+        reason = str(latest) if isinstance(latest, geometry.CalibrationError) else None
+        if reason is None and image_size is not None:
+            try:
+                geometry.check_image_size(latest, *image_size)
+            except geometry.CalibrationError as error:
+                reason = str(error)
         if reason is not None:
             return ERROR, f"unusable CameraInfo on {self.camera_info_topic}: {reason} (target_direction not published)"
+        # Tied to the calibration, so that a new, different CameraInfo clears it, and a camera that
+        # republishes the same one per frame does not.
+        if ray_problem is not None and ray_problem[0] == latest:
+            return WARN, (f"{latest.describe()} on {self.camera_info_topic}, but no target_direction at the last "
+                          f"tracked frame: {ray_problem[1]}")
         return OK, f"{latest.describe()} on {self.camera_info_topic}"
 
     # worker thread ---------------------------------------------------------------------
@@ -102,6 +115,8 @@ class CameraOutputs:
     def publish(self, track: Track, width: int, height: int) -> None:
         """The outputs of ``track``, the Track of a ``width`` x ``height`` image."""
         self._publish_marker(track)
+        with self._lock:
+            self._image_size = (width, height)
         if track.state != Track.STATE_TRACKING:
             return
         calibration = self._calibration(stamp_to_ns(track.header.stamp), width, height)
@@ -110,24 +125,29 @@ class CameraOutputs:
                            else geometry.image_centre(width, height))
         x, y = geometry.offset(u, v, width, height, principal_point)
         self._send(self.offset_publisher, PointStamped(header=track.header, point=Point(x=x, y=y, z=0.0)))
+        ray_problem = None
         if calibration is not None:
-            ray = geometry.direction(calibration, u, v)
-            msg = Vector3Stamped(header=track.header)
-            msg.vector.x, msg.vector.y, msg.vector.z = (float(c) for c in ray)
-            self._send(self.direction_publisher, msg)
+            try:
+                ray = geometry.direction(calibration, u, v)
+            except geometry.CalibrationError as error:
+                ray_problem = (calibration, str(error))
+            else:
+                msg = Vector3Stamped(header=track.header)
+                msg.vector.x, msg.vector.y, msg.vector.z = (float(c) for c in ray)
+                self._send(self.direction_publisher, msg)
+        with self._lock:
+            self._ray_problem = ray_problem
 
     def _calibration(self, stamp_ns: int, width: int, height: int) -> geometry.Calibration | None:
         """The frame's usable calibration, or None (none received, unusable, or for another image size)."""
         entry = self._ring.lookup(stamp_ns)
-        mismatch = None
         if isinstance(entry, geometry.Calibration):
             try:
                 geometry.check_image_size(entry, width, height)
-            except geometry.CalibrationError as error:
-                mismatch, entry = str(error), None
-        with self._lock:
-            self._mismatch = mismatch
-        return entry if isinstance(entry, geometry.Calibration) else None
+            except geometry.CalibrationError:
+                return None   # status() says why when it is the latest
+            return entry
+        return None
 
     def _publish_marker(self, track: Track) -> None:
         if track.state in MARKER_COLORS:

@@ -18,9 +18,10 @@ CAMERAS = {   # strong distortion, so that a few undistortion iterations would n
 }
 
 
-def camera_info(model="plumb_bob", k=K, d=None, width=WIDTH, height=HEIGHT, binning=(0, 0), roi=(0, 0, 0, 0)):
+def camera_info(model="plumb_bob", k=K, d=None, width=WIDTH, height=HEIGHT, binning=(0, 0), roi=(0, 0, 0, 0),
+                p=(0.0,) * 12):
     x_offset, y_offset, roi_width, roi_height = roi
-    return SimpleNamespace(distortion_model=model, k=list(k), d=list(CAMERAS[model] if d is None else d),
+    return SimpleNamespace(distortion_model=model, k=list(k), d=list(CAMERAS[model] if d is None else d), p=list(p),
                            width=width, height=height, binning_x=binning[0], binning_y=binning[1],
                            roi=SimpleNamespace(x_offset=x_offset, y_offset=y_offset, width=roi_width,
                                                height=roi_height))
@@ -108,10 +109,37 @@ def test_offset_is_the_box_centre_from_the_principal_point_in_half_image_sizes()
     (camera_info(k=[520.0, 0, 320, 0, -515.0, 240, 0, 0, 1]), "not a camera matrix"),
     (camera_info(d=[0.1, 0.2]), "plumb_bob takes 5 distortion coefficients, D has 2"),
     (camera_info(d=[math.nan, 0, 0, 0, 0]), "NaN"),
-], ids=["model", "zero-k", "negative-fy", "d-length", "nan"])
+    (camera_info(p=[math.inf] + [0.0] * 11), "K, D or P holds a NaN or an infinity"),
+    (camera_info(k=[1e-320, 0, 320, 0, 1e-320, 240, 0, 0, 1]), "fx .+, fy .+ is too small to divide by"),
+    (camera_info(roi=(4_000_000_000, 0, 0, 0)), r"ROI 640x480 at \(4000000000, 0\) lies outside the 640x480 sensor"),
+    (camera_info(roi=(300, 80, 400, 320)), r"ROI 400x320 at \(300, 80\) lies outside"),
+], ids=["model", "zero-k", "negative-fy", "d-length", "nan", "inf-p", "tiny-f", "roi-offset", "roi-overhangs"])
 def test_unusable_camera_info_is_refused_with_the_reason(info, reason):
     with pytest.raises(geometry.CalibrationError, match=reason):
         geometry.calibration_from_camera_info(info)
+
+
+@pytest.mark.parametrize("info, reason", [
+    (camera_info("rational_polynomial", d=[1e20] * 8), "camera_info gives no finite ray at the box centre"),
+    # 1 / fx overflows the ray's norm: it comes out as (0, 0, 0).
+    (camera_info(k=[1e-300, 0, 320, 0, 1e-300, 240, 0, 0, 1], d=[]), "does not point forward"),
+    # Consistent with OpenCV's model (the ray re-projects onto the box) but a ray near the optical axis
+    # wherever the box is, the principal point included.
+    (camera_info(d=[1e30, 1e30, 0, 0, 1e30]), r"does not invert at the box centre \(it stretches the image"),
+    # Beyond the radius where this barrel model folds back, no ray maps onto the corner.
+    (camera_info(d=[-0.5, 0, 0, 0, 0]), r"does not invert at the box centre \(its ray re-projects"),
+], ids=["nan-ray", "zero-ray", "stretched", "folded"])
+def test_no_direction_where_the_calibration_gives_no_meaningful_ray(info, reason):
+    calibration = geometry.calibration_from_camera_info(info)   # accepted at arrival: only the ray tells
+    corner, centre = (0.0, 0.0), (320.0, 240.0)
+    for point in ((corner, centre) if "stretches" in reason else (corner,)):
+        with pytest.raises(geometry.CalibrationError, match=reason):
+            geometry.direction(calibration, *point)
+
+
+def test_calibrations_of_equal_content_are_equal():
+    a, b = (geometry.calibration_from_camera_info(camera_info()) for _ in range(2))
+    assert a == b and a != geometry.calibration_from_camera_info(camera_info(d=[0.0] * 5))
 
 
 def test_a_calibration_for_another_image_size_is_refused_at_the_frame():

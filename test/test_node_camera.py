@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from node_harness import TARGET_BOX, NodeProcess, RosPeer, moving_block_frame
+from node_harness import TARGET_BOX, NodeProcess, RosPeer, moving_block_frame, noise_lines
 
 pytestmark = pytest.mark.ros
 
@@ -15,11 +15,11 @@ D = [-0.28, 0.09, 0.0009, -0.0004, -0.012]
 CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
 
 
-def camera_info(header, model="plumb_bob"):
+def camera_info(header, model="plumb_bob", **fields):
     from sensor_msgs.msg import CameraInfo
 
-    return CameraInfo(header=header, width=640, height=480, distortion_model=model, d=D, k=K,
-                      r=np.eye(3).ravel().tolist(), p=[*K[:3], 0.0, *K[3:6], 0.0, *K[6:], 0.0])
+    return CameraInfo(**{"header": header, "width": 640, "height": 480, "distortion_model": model, "d": D, "k": K,
+                         "r": np.eye(3).ravel().tolist(), "p": [*K[:3], 0.0, *K[3:6], 0.0, *K[6:], 0.0], **fields})
 
 
 class CameraPeer:
@@ -39,22 +39,22 @@ class CameraPeer:
         node.create_subscription(ImageMarker, "/dptracker/markers", self.markers.append, reliable)
         self.info_publisher = node.create_publisher(CameraInfo, camera_info_topic, QoSProfile(depth=5))
 
-    def frame(self, index, node, info=True):
-        """Publish frame ``index`` (with its CameraInfo, same header) and return its Track."""
+    def frame(self, index, node, info=True, **info_fields):
+        """Publish frame ``index`` (with its CameraInfo, same header, ``info_fields`` set) and return its Track."""
         msg = self.peer.image_message(moving_block_frame(index))
         if info:
-            self.info_publisher.publish(camera_info(msg.header))
+            self.info_publisher.publish(camera_info(msg.header, **info_fields))
         return self.peer.publish_and_wait_track(msg, node)
 
-    def camera_value(self, text, node, timeout=10.0):
-        """The first /diagnostics status from now on whose camera_info value contains ``text``."""
+    def camera_value(self, text, node, timeout=10.0, level=None):
+        """The first /diagnostics status from now on whose camera_info value contains ``text`` (at ``level``)."""
         start = len(self.peer.diagnostics)
         found = []
 
         def seen():
             found.extend(s for array in self.peer.diagnostics[start:] for s in array.status
-                         if s.name.startswith("dptracker") and text in {v.key: v.value for v in s.values}
-                         .get("camera_info", ""))
+                         if s.name.startswith("dptracker") and level in (None, s.level)
+                         and text in {v.key: v.value for v in s.values}.get("camera_info", ""))
             return bool(found)
         self.peer.spin_until(seen, timeout, f"camera_info diagnostics containing {text!r}", node)
         return found[0]
@@ -190,6 +190,69 @@ def test_target_outputs_follow_the_track_state_and_land_in_the_bag(tiny_checkpoi
         assert elevation == pytest.approx(math.degrees(math.atan2(-y, math.hypot(x, z))), abs=0.05)
     assert bag_report.main([str(bag), "--out", str(tmp_path / "report")]) == 0
     assert (tmp_path / "report" / "bearing.png").read_bytes().startswith(b"\x89PNG")
+
+
+def test_an_unusable_camera_info_gives_no_direction_and_says_why_until_a_good_one_comes(tiny_checkpoint, tmp_path):
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from sensor_msgs.msg import RegionOfInterest
+    from std_msgs.msg import Header
+
+    ok, warn, error = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+    good = "plumb_bob, 640x480 on /camera_info"
+    with NodeProcess(tmp_path / "node.log", checkpoint=tiny_checkpoint, image_qos="reliable",
+                     score_threshold=0.0, found_score_threshold=0.0) as node:
+        camera = CameraPeer()
+        peer = camera.peer
+
+        def publish_good_info():
+            camera.info_publisher.publish(camera_info(Header(stamp=peer.stamp(), frame_id="test_camera")))
+
+        try:
+            peer.wait_ready(node)
+            peer.spin_until(lambda: camera.info_publisher.get_subscription_count() > 0, 30,
+                            "the node's /camera_info subscription", node)
+            # The size is checked without a track too, and a good CameraInfo clears it.
+            idle = camera.frame(0, node, width=1280, height=960)
+            assert idle.state == idle.STATE_IDLE
+            camera.camera_value("CameraInfo is for 1280x960 images, the image is 640x480", node, level=error)
+            publish_good_info()
+            camera.camera_value(good, node, level=ok)
+
+            response = peer.initialize(idle.header, TARGET_BOX, node)
+            assert response.success, response.message
+            # Accepted at arrival; the ray at the box centre says no.
+            tracked = [camera.frame(1, node, distortion_model="rational_polynomial", d=[1e20] * 8)]
+            camera.camera_value("rational_polynomial, 640x480 on /camera_info, but no target_direction at the last "
+                                "tracked frame: camera_info gives no finite ray at the box centre", node, level=warn)
+            tracked.append(camera.frame(2, node, d=[1e30, 1e30, 0.0, 0.0, 1e30]))
+            camera.camera_value("camera_info distortion does not invert at the box centre (it stretches the image",
+                                node, level=warn)
+            # Refused at arrival.
+            tracked.append(camera.frame(3, node, k=[1e-320, 0.0, 331.0, 0.0, 1e-320, 228.5, 0.0, 0.0, 1.0]))
+            camera.camera_value("is too small to divide by (target_direction not published)", node, level=error)
+            tracked.append(camera.frame(4, node, roi=RegionOfInterest(x_offset=4_000_000_000)))
+            camera.camera_value("ROI 640x480 at (4000000000, 0) lies outside the 640x480 sensor", node, level=error)
+            calibrated = camera.frame(5, node)
+            camera.camera_value(good, node, level=ok)
+            tracked.append(camera.frame(6, node, width=1280, height=960))
+            camera.camera_value("CameraInfo is for 1280x960 images", node, level=error)
+
+            # After a stop the error stays until a good CameraInfo comes, which clears it while IDLE.
+            assert peer.call(peer.stop_client, peer.Trigger.Request(), node).success
+            stopped = camera.frame(7, node, info=False)
+            assert stopped.state == stopped.STATE_IDLE
+            camera.camera_value("CameraInfo is for 1280x960 images", node, level=error)
+            publish_good_info()
+            camera.camera_value(good, node, level=ok)
+            peer.executor.spin_once(timeout_sec=0.5)
+        finally:
+            peer.close()
+        assert node.stop() == 0
+    assert noise_lines(node.output()) == []   # no numpy warnings from the rays that fail
+
+    assert all(t.state == t.STATE_TRACKING for t in [*tracked, calibrated])
+    assert set(by_stamp(camera.directions)) == {stamp_of(calibrated)}
+    assert set(by_stamp(camera.offsets)) == {stamp_of(t) for t in [*tracked, calibrated]}
 
 
 @pytest.mark.parametrize("ros_args, topic", [
