@@ -22,8 +22,11 @@ import pathlib
 import sys
 import tempfile
 import time
+from queue import Empty
 
 import numpy as np
+
+from .environment import spawned_child_ended
 
 # "auto:auto" is the default path (tracker.paths): what Tracker.from_checkpoint and the node use.
 DEFAULT_CONFIGS = ("t:auto:auto", "t:torch:fp32", "t:torch:bf16", "t:onnxruntime:fp32", "t:openvino:fp32",
@@ -290,7 +293,13 @@ def run(configs, num_frames: int, seed: int, threads: int | str, checkpoints: di
             queue = context.Queue()
             child = context.Process(target=_run_config, args=(spec, tmp, checkpoints, threads, queue))
             child.start()
-            result, boxes[spec] = queue.get()
+            while True:
+                try:
+                    result, boxes[spec] = queue.get(timeout=1)
+                    break
+                except Empty:
+                    if not child.is_alive():
+                        raise spawned_child_ended(f"the benchmark's process for {spec}", child.exitcode) from None
             child.join()
             print(format_row(result), flush=True)
             results.append(result)

@@ -63,3 +63,11 @@ def restore_default_signals() -> None:
     for signum in (signal.SIGINT, signal.SIGTERM):
         with contextlib.suppress(ValueError, OSError):   # not the main thread of the child
             signal.signal(signum, signal.SIG_DFL)
+
+
+def spawned_child_ended(what: str, exitcode: int | None) -> RuntimeError:
+    """The error for a ``multiprocessing`` spawn child that ended before it reported its result."""
+    return RuntimeError(
+        f"{what} ended{f' (exit code {exitcode})' if exitcode is not None else ''} before it reported. A spawned child starts by importing the "
+        "caller's main script again: a script that calls this needs its top-level code under "
+        "`if __name__ == \"__main__\":`, and cannot be read from standard input; otherwise its error is above")

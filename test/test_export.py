@@ -90,7 +90,7 @@ def test_a_track_continues_across_the_switch_to_the_exported_path(exported, refe
     expected = run_sequence(Tracker(model), frames, reference_init_box)
     tracker = Tracker(model)
     tracker.prepared = PreparedBackend(InferencePath("openvino", "fp32", "exported"),
-                                       lambda: create_backend("openvino", model, cache_dir=out))
+                                       lambda cancel: create_backend("openvino", model, cache_dir=out, cancel=cancel))
     tracker.initialize(frames[0], reference_init_box)
     boxes, switch_at = [list(reference_init_box)], len(frames) // 2
     for index, frame in enumerate(frames[1:], start=1):
@@ -107,7 +107,7 @@ def test_a_failed_background_export_is_raised_once_and_tracking_goes_on(referenc
     model = reference_model("t")
     tracker = Tracker(model)
 
-    def failing():
+    def failing(_cancel):
         raise RuntimeError("exporting openvino failed (exit code 1)")
     tracker.prepared = PreparedBackend(InferencePath("openvino", "fp32", "exported"), failing)
     tracker.initialize(reference_frames[0], reference_init_box)

@@ -12,6 +12,7 @@ import multiprocessing
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,6 +20,7 @@ import numpy as np
 from tqdm import tqdm
 
 from ..box_files import write_boxes
+from ..environment import spawned_child_ended
 from ..images import read_rgb
 from .results import is_complete, result_path, time_path
 
@@ -100,9 +102,12 @@ def run_benchmark(sequences, tracker_factory, results_dir, workers=1, descriptio
     jobs = [(sequence, results_dir) for sequence in pending]
     # A process pool that fails loudly: a worker whose tracker cannot be built
     # breaks the pool (BrokenProcessPool) instead of being respawned forever.
-    with ProcessPoolExecutor(min(workers, len(pending)), mp_context=context, initializer=_start_worker,
-                             initargs=(tracker_factory,)) as pool:
-        futures = [pool.submit(_run_job, job) for job in jobs]
-        done = [future.result() for future in
-                tqdm(as_completed(futures), total=len(futures), desc=description, unit="seq")]
+    try:
+        with ProcessPoolExecutor(min(workers, len(pending)), mp_context=context, initializer=_start_worker,
+                                 initargs=(tracker_factory,)) as pool:
+            futures = [pool.submit(_run_job, job) for job in jobs]
+            done = [future.result() for future in
+                    tqdm(as_completed(futures), total=len(futures), desc=description, unit="seq")]
+    except BrokenProcessPool as error:
+        raise spawned_child_ended("an evaluation worker", None) from error
     return sorted(done)

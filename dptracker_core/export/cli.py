@@ -7,6 +7,7 @@ import sys
 
 from ..model import CheckpointError, build_model, load_checkpoint
 from .graphs import export_onnx, export_openvino
+from .integrity import write_checksums
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -23,9 +24,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {error}", file=sys.stderr)
         return 2
     onnx_export = export_onnx(model, args.out / "onnx")
+    write_checksums(onnx_export.directory)
     written = [onnx_export.template_path, onnx_export.search_path]
     if args.format in ("openvino", "both"):
         openvino_export = export_openvino(onnx_export, args.out / "openvino")
+        write_checksums(openvino_export.directory)
         written += [openvino_export.template_path, openvino_export.search_path]
     for path in written:
         print(path)

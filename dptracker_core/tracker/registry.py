@@ -4,17 +4,18 @@ from __future__ import annotations
 import atexit
 import contextlib
 import hashlib
-import io
-import multiprocessing
-import multiprocessing.util  # registers its exit handler now, so that ours below runs before it
 import os
 import pathlib
 import shutil
+import signal
+import subprocess
+import sys
 import tempfile
 import threading
 import time
 
-from ..environment import cache_root, restore_default_signals
+from ..environment import cache_root
+from ..export.integrity import export_damage, write_checksums
 from ..export.traced import export_code_signature
 from ..model import DPTracker
 from .backends import InferenceBackend, OnnxRuntimeBackend, OpenVinoBackend, OpenVinoSegmentedBackend, TorchBackend
@@ -33,20 +34,10 @@ def weights_fingerprint(model: DPTracker) -> str:
     return digest.hexdigest()[:20]
 
 
-def _export_in_child(function, source, directory, extra) -> None:
-    import torch
-
-    restore_default_signals()
-    # One thread: the export runs beside a tracker that may be using the other cores.
-    torch.set_num_threads(1)
-    function(source, directory, *extra)
-
-
-# A process that exits must not wait for its exports: this handler (run before multiprocessing's own,
-# which would join them) kills them, and no export child starts after it. SIGKILL, since a child
-# started while the node was shutting down inherits its ignored SIGINT and SIGTERM.
+# A process that exits must not wait for its exports: this handler kills them, and no export child
+# starts after it.
 _starting_children = threading.Lock()
-_export_children: set = set()
+_export_children: set[subprocess.Popen] = set()
 _exiting = False
 
 
@@ -59,6 +50,10 @@ def _end_exports_when_exiting() -> None:
             child.kill()
 
 
+class ExportCancelled(RuntimeError):
+    """The export was cancelled (``cancel`` set) before it finished."""
+
+
 STALE_PARTIAL_S = 3600   # a partial export this old was left by a process that ended mid-export
 
 
@@ -66,56 +61,101 @@ def _remove_stale_partials(directory: pathlib.Path) -> None:
     for partial in directory.parent.glob(f".{directory.name}-*"):
         with contextlib.suppress(OSError):
             if time.time() - partial.stat().st_mtime > STALE_PARTIAL_S:
-                shutil.rmtree(partial, ignore_errors=True)
+                if partial.is_dir():
+                    shutil.rmtree(partial, ignore_errors=True)
+                else:
+                    partial.unlink()
 
 
-def _export_once(directory: pathlib.Path, kind, function, source, *extra):
-    """The export in ``directory``, made first by ``function(source, tmp_dir, *extra)`` if missing.
+def _read_export(directory: pathlib.Path, kind):
+    """The export in ``directory``; FileNotFoundError where there is none, or a damaged one (removed)."""
+    exported = kind.read(directory)
+    damage = export_damage(directory)
+    if damage is not None:
+        # Moved aside first, so that a reader never sees it half removed; then exported again.
+        doomed = pathlib.Path(tempfile.mkdtemp(prefix=f".{directory.name}-damaged-", dir=directory.parent))
+        with contextlib.suppress(OSError):
+            os.rename(directory, doomed / directory.name)
+        shutil.rmtree(doomed, ignore_errors=True)
+        raise FileNotFoundError(f"the cached export was damaged and is removed: {damage}")
+    return exported
 
-    The export runs in a child process: the tracking process must not keep the exporter's threads
-    and memory (in dptracker-bench, a run that exported in-process tracked at 466-497 ms with 773 MB
-    RSS; with the child, 114 ms and 483 MB, as a run from the cache). The child is spawned, not
-    forked, since the caller may be tracking on other threads meanwhile (a fork copies their locks
-    in whatever state they are); it is a daemon, so a process that ends mid-export ends it too.
-    It writes to a private folder renamed into place, so processes exporting at once (a node and a
-    test, two nodes) never see or write a half-finished export."""
+
+def _failure(returncode: int, log: pathlib.Path) -> str:
+    if returncode < 0:
+        return f"killed by {signal.Signals(-returncode).name}"
+    lines = [line for line in log.read_text(errors="replace").splitlines() if line.strip()] if log.exists() else []
+    return f"exit code {returncode}: {lines[-1].strip()}" if lines else f"exit code {returncode}, no output"
+
+
+def _run_export_process(step: str, source: pathlib.Path, out: pathlib.Path, target: pathlib.Path,
+                        log: pathlib.Path, cancel: threading.Event | None) -> None:
+    with _starting_children:
+        if _exiting:
+            raise RuntimeError(f"not exporting {target}: the process is exiting")
+        with log.open("wb") as output:
+            # Its own session: a Ctrl-C in the caller's terminal goes to the caller, which ends it.
+            child = subprocess.Popen([sys.executable, "-m", "dptracker_core.tracker.export_process", step,
+                                      str(source), str(out)], stdin=subprocess.PIPE, stdout=output,
+                                     stderr=subprocess.STDOUT, start_new_session=True,
+                                     env={**os.environ, "OMP_NUM_THREADS": "1"})
+        _export_children.add(child)
     try:
-        return kind.read(directory)
+        while True:
+            try:
+                child.wait(timeout=0.1)
+                break
+            except subprocess.TimeoutExpired:
+                if cancel is not None and cancel.is_set():
+                    child.kill()
+                    child.wait()
+                    raise ExportCancelled(f"exporting {target} was cancelled") from None
+    finally:
+        with _starting_children:
+            _export_children.discard(child)
+        child.stdin.close()
+    if child.returncode != 0:
+        raise RuntimeError(f"exporting {target} failed ({_failure(child.returncode, log)})")
+
+
+def _export_once(directory: pathlib.Path, kind, step: str, source, cancel: threading.Event | None = None):
+    """The export in ``directory``, made first by the export step ``step`` of ``source`` (a model, or
+    an earlier step's export) if missing or damaged.
+
+    The step runs in a child process (``export_process``): the tracking process must not keep the
+    exporter's threads and memory (in dptracker-bench, a run that exported in-process tracked at
+    466-497 ms with 773 MB RSS; with the child, 114 ms and 483 MB, as a run from the cache), and the
+    caller may be tracking on other threads meanwhile. Whatever ends the child, the caller gets one
+    error at once. It writes to a private folder renamed into place with the checksums of its files,
+    so processes exporting at once (a node and a test, two nodes) never see or write a half-finished
+    export, and a damaged one is found and made again."""
+    try:
+        return _read_export(directory, kind)
     except FileNotFoundError:
         pass
     directory.parent.mkdir(parents=True, exist_ok=True)
     _remove_stale_partials(directory)
     partial = pathlib.Path(tempfile.mkdtemp(prefix=f".{directory.name}-", dir=directory.parent))
+    inputs = pathlib.Path(tempfile.mkdtemp(prefix=f".{directory.name}-inputs-", dir=directory.parent))
     try:
-        child = multiprocessing.get_context("spawn").Process(target=_export_in_child, daemon=True,
-                                                             args=(function, source, partial, extra))
-        with _starting_children:
-            if _exiting:
-                raise RuntimeError(f"not exporting {directory.name}: the process is exiting")
-            child.start()
-            _export_children.add(child)
-        child.join()
-        with _starting_children:
-            _export_children.discard(child)
-        if child.exitcode != 0:
-            raise RuntimeError(f"exporting {directory.name} failed (exit code {child.exitcode}; its error is above)")
+        if isinstance(source, DPTracker):
+            # Imported here, not at the top: the child runs that module as __main__.
+            from .export_process import save_model
+
+            source_path = inputs / "model.pt"
+            save_model(source, source_path)
+        else:
+            source_path = source.directory
+        _run_export_process(step, source_path, partial, directory, inputs / "export.log", cancel)
+        write_checksums(partial)
         try:
             os.rename(partial, directory)
         except OSError:   # another process finished first: use its export
             pass
     finally:
         shutil.rmtree(partial, ignore_errors=True)
-    return kind.read(directory)
-
-
-def _export_int8(segments, directory) -> None:
-    from ..export.calibration import calibration_pairs
-    from ..export.segments import export_segments_openvino
-
-    # NNCF draws a progress bar on standard output for every calibration step (40 of them); the
-    # tracker's output is no place for them. Its warnings still go to the log.
-    with contextlib.redirect_stdout(io.StringIO()):
-        export_segments_openvino(segments, directory, calibration_pairs())
+        shutil.rmtree(inputs, ignore_errors=True)
+    return _read_export(directory, kind)
 
 
 SEGMENTED_KINDS = ("openvino-int8", "openvino-segments")
@@ -140,52 +180,60 @@ def cache_folder(model: DPTracker, cache_dir: str | os.PathLike | None = None) -
     return pathlib.Path(cache_dir) if cache_dir else cache_root() / weights_fingerprint(model)
 
 
-def graphs_cached(model: DPTracker, kind: str, cache_dir: str | os.PathLike | None = None) -> bool:
-    """Whether the graphs of ``kind`` for ``model`` are exported already (using them needs no export)."""
+def _reader(kind: str):
     from ..export import ExportedModel
     from ..export.segments import SegmentedExport
 
-    reader = SegmentedExport if kind in SEGMENTED_KINDS else ExportedModel
+    return SegmentedExport if kind in SEGMENTED_KINDS else ExportedModel
+
+
+def cache_problem(model: DPTracker, kind: str, cache_dir: str | os.PathLike | None = None) -> str | None:
+    """Why using the graphs of ``kind`` for ``model`` needs an export first (none yet, or a damaged
+    one, which this removes), or None when they are exported and intact."""
     try:
-        reader.read(cache_folder(model, cache_dir) / kind)
-    except FileNotFoundError:
-        return False
-    return True
+        _read_export(cache_folder(model, cache_dir) / kind, _reader(kind))
+    except FileNotFoundError as missing:
+        return str(missing)
+    return None
 
 
-def exported_graphs(model: DPTracker, kind: str, cache_dir: str | os.PathLike | None = None):
+def graphs_cached(model: DPTracker, kind: str, cache_dir: str | os.PathLike | None = None) -> bool:
+    """Whether the graphs of ``kind`` for ``model`` are exported and intact (using them needs no export)."""
+    return cache_problem(model, kind, cache_dir) is None
+
+
+def exported_graphs(model: DPTracker, kind: str, cache_dir: str | os.PathLike | None = None,
+                    cancel: threading.Event | None = None):
     """The model's exported graphs of ``kind`` ("onnx", "openvino", or T's segments: "openvino-int8"
-    calibrated, "openvino-segments" in fp32), exporting on first use."""
-    from ..export import ExportedModel, export_onnx, export_openvino
-    from ..export.segments import SegmentedExport, export_segments_onnx, export_segments_openvino
-
+    calibrated, "openvino-segments" in fp32), exporting on first use; ``cancel``, once set, ends a
+    running export (``ExportCancelled``)."""
     root = cache_folder(model, cache_dir)
     if kind in SEGMENTED_KINDS:
-        segments = _export_once(root / "segments-onnx", SegmentedExport, export_segments_onnx, model)
-        convert = _export_int8 if kind == "openvino-int8" else export_segments_openvino
-        return _export_once(root / kind, SegmentedExport, convert, segments)
-    onnx_export = _export_once(root / "onnx", ExportedModel, export_onnx, model)
+        segments = _export_once(root / "segments-onnx", _reader(kind), "segments-onnx", model, cancel)
+        return _export_once(root / kind, _reader(kind), kind, segments, cancel)
+    onnx_export = _export_once(root / "onnx", _reader(kind), "onnx", model, cancel)
     if kind == "onnx":
         return onnx_export
-    return _export_once(root / "openvino", ExportedModel, export_openvino, onnx_export)
+    return _export_once(root / "openvino", _reader(kind), "openvino", onnx_export, cancel)
 
 
 def create_backend(name: str, model: DPTracker, device: str = "cpu", precision: str = "fp32",
-                   num_threads: int | None = 1, cache_dir: str | os.PathLike | None = None) -> InferenceBackend:
+                   num_threads: int | None = 1, cache_dir: str | os.PathLike | None = None,
+                   cancel: threading.Event | None = None) -> InferenceBackend:
     if name == "torch":
         return TorchBackend(model, device=device, precision=precision)
     if name == "onnxruntime":
         if precision != "fp32":
             raise ValueError("the onnxruntime backend runs fp32 only; use openvino for bf16")
-        return OnnxRuntimeBackend(exported_graphs(model, "onnx", cache_dir), device=device, num_threads=num_threads)
+        return OnnxRuntimeBackend(exported_graphs(model, "onnx", cache_dir, cancel), device=device, num_threads=num_threads)
     if name == "openvino" and precision == "int8":
         if model.config.gated_from_block is None:
             raise ValueError(f"openvino int8 runs gated models (T) only, not {model.config.name}")
-        return OpenVinoSegmentedBackend(exported_graphs(model, "openvino-int8", cache_dir), num_threads=num_threads)
+        return OpenVinoSegmentedBackend(exported_graphs(model, "openvino-int8", cache_dir, cancel), num_threads=num_threads)
     if name == "openvino" and graph_kind(name, precision, model) == "openvino-segments":
-        return OpenVinoSegmentedBackend(exported_graphs(model, "openvino-segments", cache_dir),
+        return OpenVinoSegmentedBackend(exported_graphs(model, "openvino-segments", cache_dir, cancel),
                                         num_threads=num_threads, precision=precision)
     if name == "openvino":
-        return OpenVinoBackend(exported_graphs(model, "openvino", cache_dir), device=device, precision=precision,
+        return OpenVinoBackend(exported_graphs(model, "openvino", cache_dir, cancel), device=device, precision=precision,
                                num_threads=num_threads)
     raise ValueError(f"unknown backend {name!r}; expected one of {BACKENDS}")

@@ -41,7 +41,7 @@ from .postprocess import (
     resize_about_centre,
     size_change_penalty,
 )
-from .registry import cache_folder, create_backend, graph_kind, graphs_cached
+from .registry import cache_folder, cache_problem, create_backend, graph_kind
 
 
 class TrackerInputError(ValueError):
@@ -247,19 +247,29 @@ def set_torch_threads(num_threads: int) -> None:
 
 class PreparedBackend:
     """A backend made on a thread of its own (an export in a child process, then compiling it),
-    for a tracker that runs on another backend meanwhile."""
+    for a tracker that runs on another backend meanwhile. ``make(cancel)`` makes it; ``cancel()``
+    ends a running export."""
 
-    def __init__(self, path: InferencePath, make: Callable[[], InferenceBackend]):
+    CANCEL_WAIT_S = 5.0
+
+    def __init__(self, path: InferencePath, make: Callable[[threading.Event], InferenceBackend]):
         self.path = path
         self._future: concurrent.futures.Future = concurrent.futures.Future()
+        self._cancel = threading.Event()
         # A daemon: a process that ends mid-export does not wait for it.
-        threading.Thread(target=self._make, args=(make,), name="dptracker-export", daemon=True).start()
+        self._thread = threading.Thread(target=self._make, args=(make,), name="dptracker-export", daemon=True)
+        self._thread.start()
 
     def _make(self, make) -> None:
         try:
-            self._future.set_result(make())
+            self._future.set_result(make(self._cancel))
         except Exception as error:  # noqa: BLE001 -- handed to whoever adopts it
             self._future.set_exception(error)
+
+    def cancel(self) -> None:
+        """End the export (its child is killed) and wait briefly for it to be gone."""
+        self._cancel.set()
+        self._thread.join(self.CANCEL_WAIT_S)
 
     def done(self) -> bool:
         return self._future.done()
@@ -340,18 +350,25 @@ class Tracker:
         # The fingerprint hashes every weight: once, for the cache check and the backend both.
         cache = cache_folder(model) if kind is not None else None
 
-        def make() -> InferenceBackend:
+        def make(cancel: threading.Event | None = None) -> InferenceBackend:
             return create_backend(chosen.backend, model, device=device, precision=chosen.precision,
-                                  num_threads=threads, cache_dir=cache)
+                                  num_threads=threads, cache_dir=cache, cancel=cancel)
 
-        if export_in_background and kind is not None and not graphs_cached(model, kind, cache):
+        problem = cache_problem(model, kind, cache) if export_in_background and kind is not None else None
+        if problem is not None:
             tracker = cls(backend=TorchBackend(model, device=device), config=config, **kwargs)
-            tracker.path = InferencePath("torch", "fp32", f"while {chosen} is exported ({chosen.reason})")
+            tracker.path = InferencePath("torch", "fp32", f"while {chosen} is exported ({chosen.reason}; {problem})")
             tracker.prepared = PreparedBackend(chosen, make)
             return tracker
         tracker = cls(backend=make(), config=config, **kwargs)
         tracker.path = chosen
         return tracker
+
+    def cancel_prepared_backend(self) -> None:
+        """End the background export, if one is running; the tracker stays on its backend."""
+        prepared, self.prepared = self.prepared, None
+        if prepared is not None:
+            prepared.cancel()
 
     def switch_to_prepared_backend(self) -> InferencePath | None:
         """Between frames: move to the backend prepared in the background once it is ready; the
@@ -380,6 +397,9 @@ class Tracker:
         if self._image_shape is not None and image.shape != self._image_shape:
             raise TrackerInputError(f"frame size changed from {self._image_shape[1]}x{self._image_shape[0]} to "
                                     f"{image.shape[1]}x{image.shape[0]}; call initialize() again")
+        if min(image.shape[:2]) < self.config.clip_margin:   # the clipped box would lie off the image
+            raise TrackerInputError(f"image {image.shape[1]}x{image.shape[0]} is too small to track in: "
+                                    f"width and height must be at least clip_margin ({self.config.clip_margin} px)")
 
     def network_input(self, patch: np.ndarray, color: str | None = None) -> torch.Tensor:
         """A crop in colour order ``color`` (default: the tracker's) -> the normalised network input."""
