@@ -1,7 +1,8 @@
 # DPTracker-ROS developer entry points.
-#   make setup   create/refresh .venv with what the node and the demo need (idempotent; seconds when nothing changed)
-#   make test    setup with the development tools (requirements-dev.txt), ruff (config in ruff.toml), then
-#                pytest inside a private network namespace
+#   make setup   create/refresh .venv with what the node and the demo need (idempotent; seconds when nothing changed);
+#                missing Debian packages are installed when run as root (tools/install_system_packages.sh)
+#   make test    setup with the development tools (requirements-dev.txt) and chromium, ruff (config in ruff.toml),
+#                then pytest inside a private network namespace
 #   make demo    setup, then the night-flight demo through ROS 2 (VIDEO=clip BOX=x,y,w,h for your own)
 #                CONSOLE=1 also starts the web console on 127.0.0.1:$(CONSOLE_PORT) and prints its URL;
 #                FOLLOW=1 flies the closed-loop demo: a camera that turns as examples/follow_target.py commands
@@ -28,7 +29,7 @@ export PYTHONDONTWRITEBYTECODE :=
 .PHONY: setup setup-dev test demo check-prereqs clean
 
 check-prereqs:
-	@tools/check_prereqs.sh $(PYTHON)
+	@tools/install_system_packages.sh --check --browser $(PYTHON)
 
 setup:
 	@PYTHON=$(PYTHON) VENV=$(abspath $(VENV)) tools/setup_venv.sh

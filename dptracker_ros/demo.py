@@ -42,6 +42,7 @@ from dptracker_core.box_files import read_boxes
 from dptracker_core.eval.metrics import sequence_curves
 from dptracker_core.model import CheckpointError, build_model, load_checkpoint
 from dptracker_core.synthetic import NightSequenceConfig, generate_sequence, write_clip
+from dptracker_core.tracker.default_path import export_default_path
 from dptracker_interfaces.msg import Track
 
 from . import bag_report
@@ -76,33 +77,18 @@ def check_model(checkpoint: Path):
     return model
 
 
-def export_default_path(model, checkpoint: Path, backend: str) -> None:
-    """Export the graphs of the node's path for ``model`` (loaded from ``checkpoint``) now if the cache
-    lacks them. A first start of the node would track on torch meanwhile, and the flight's figures
-    would be torch's."""
-    from dptracker_core.tracker.paths import choose_path
-    from dptracker_core.tracker.registry import cache_folder, exported_graphs, graph_kind, graphs_cached
-
-    chosen = choose_path(checkpoint, backend)
-    kind = graph_kind(chosen.backend, chosen.precision, model)
-    if kind is None:
-        return
-    cache = cache_folder(model)
-    if not graphs_cached(model, kind, cache):
-        print(f"demo: exporting this model's {chosen} graphs for the node (once per model and version)", flush=True)
-        exported_graphs(model, kind, cache)
-
-
 def prepare_flight(checkpoint: Path, backend: str, out: Path, render=None):
-    """What every demo flight needs first: a model that loads, its graphs, an output folder without an
-    old bag. ``render()``, if given, runs meanwhile (the export runs in a child process, so a flight is
+    """What every demo flight needs first: a model that loads, its graphs (else the node would track on
+    torch while it exports, and the flight's figures would be torch's), an output folder without an old
+    bag. ``render()``, if given, runs meanwhile (the export runs in a child process, so a flight is
     rendered on the other core); its result is returned."""
     model = check_model(checkpoint)
     out.mkdir(parents=True, exist_ok=True)
     for stale in ("bag", "report"):
         shutil.rmtree(out / stale, ignore_errors=True)
     with concurrent.futures.ThreadPoolExecutor(1) as pool:
-        exporting = pool.submit(export_default_path, model, checkpoint, backend)
+        exporting = pool.submit(export_default_path, checkpoint, backend, model,
+                                lambda line: print(f"demo: {line}", flush=True))
         rendered = render() if render else None
         exporting.result()
     return rendered
@@ -152,6 +138,11 @@ class Monitor:
         for status in msg.status:
             if status.name.startswith("dptracker"):
                 self.diagnostics = {kv.key: kv.value for kv in status.values}
+
+    def all_frames_handled(self) -> bool:
+        """Whether the newest frame seen has its track: the node tracks frames in order and drops only a
+        frame that a newer one replaced, so then it is done with every frame (some may have no track)."""
+        return bool(self.image_stamps) and self.image_stamps[-1] in self.tracks
 
     def tracked_boxes(self) -> dict[int, tuple]:
         """Frame index (in sending order) -> tracked box, for the frames of a track."""
@@ -223,10 +214,10 @@ def run_mission(source: Path, ground_truth: Path | None, box: str | None, checkp
                       flush=True)
         if player.returncode != 0:
             raise DemoError(f"dptracker-play exited with code {player.returncode}")
-        # The newest frames may still be in the tracker: wait until every frame has its track.
+        # The newest frames may still be in the tracker: wait for them, then stop the node at once (a node
+        # left without frames warns that its camera is silent).
         deadline = time.monotonic() + 30
-        while len(monitor.tracks) < len(monitor.image_stamps) and time.monotonic() < deadline \
-                and node.poll() is None:
+        while not monitor.all_frames_handled() and time.monotonic() < deadline and node.poll() is None:
             monitor.spin(0.2)
         monitor.spin(1.2)   # one more diagnostics message, with the last frames in it
     finally:

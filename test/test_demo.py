@@ -1,5 +1,6 @@
 """The demo path (node + player + bag + report) on a short clip, against the tracker run directly."""
 import json
+import re
 
 import numpy as np
 import pytest
@@ -8,11 +9,14 @@ from dptracker_core.box_files import read_boxes
 from dptracker_core.geometry import cle
 from dptracker_core.tracker import Tracker, TrackerConfig
 from dptracker_ros.bag_report import read_bag
-from dptracker_ros.demo import read_clip
+from dptracker_ros.demo import Monitor, read_clip
 
 from node_harness import noise_lines, run_process_group
 
 pytestmark = pytest.mark.ros
+
+# A demo that succeeded says nothing alarming: no ROS warning, no Python warning, no traceback.
+ALARM = re.compile(r"WARN|Warning|Traceback")
 
 
 def run_demo(venv_python, *args, timeout=240):
@@ -30,6 +34,7 @@ def test_demo_matches_the_tracker_run_directly(venv_python, tuned_checkpoint, tm
     assert result.returncode == 0, result.stderr[-2000:]
     assert "=== DPTracker demo summary ===" in result.stdout
     assert noise_lines(result.stdout + result.stderr) == []
+    assert [line for line in (result.stdout + result.stderr).splitlines() if ALARM.search(line)] == []
     summary = json.loads((out / "summary.json").read_text())
     for key in ("bag", "cle_plot", "contact_sheet"):
         assert (out / summary[key].split(str(out) + "/")[-1]).exists(), key
@@ -49,6 +54,16 @@ def test_demo_matches_the_tracker_run_directly(venv_python, tuned_checkpoint, tm
     centre_error = cle(direct, truth[indices])
     assert summary["cle_mean_px"] == pytest.approx(centre_error.mean(), abs=1e-3)
     assert summary["success_rate"] == pytest.approx((centre_error <= 20).mean(), abs=1e-9)
+
+
+def test_the_demo_stops_waiting_once_the_newest_frame_has_its_track():
+    monitor = Monitor(image_stamps=[1, 2, 3])
+    assert not monitor.all_frames_handled()
+    monitor.tracks = {1: (1, 1, (0, 0, 1, 1)), 2: (1, 1, (0, 0, 1, 1))}
+    assert not monitor.all_frames_handled()   # frame 3 is still in the tracker
+    monitor.tracks = {1: (1, 1, (0, 0, 1, 1)), 3: (1, 1, (0, 0, 1, 1))}
+    assert monitor.all_frames_handled()       # frame 2 was dropped: it has no track to wait for
+    assert not Monitor().all_frames_handled()
 
 
 @pytest.mark.parametrize("content", [None, b"not a checkpoint"], ids=["missing", "corrupt"])

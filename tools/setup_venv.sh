@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
-# Create and populate the project venv (.venv): pinned requirements, the CMake
-# include-path fix, the dptracker_interfaces build, and `pip install -e .`.
+# Create and populate the project venv (.venv): the system packages, pinned requirements, the CMake
+# include-path fix, the dptracker_interfaces build, `pip install -e .`, and the bundled model's graphs.
 # Idempotent: each step records a hash of its inputs in .venv/.stamps/ and is
 # skipped when the inputs are unchanged, so a second run takes a second or two.
 #
 # Environment: PYTHON (default python3.11), VENV (default <repo>/.venv),
 #              BUILD_DIR (default <repo>/build/dptracker_interfaces),
-#              DEV=1 also installs requirements-dev.txt (tests, lint, browser tests, colcon, NNCF).
+#              DEV=1 also installs requirements-dev.txt (tests, lint, browser tests, colcon, NNCF) and chromium.
 set -euo pipefail
 
 REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -30,8 +30,8 @@ hash_files() {
 step_needed() { [ "$(cat "$STAMPS/$1" 2>/dev/null || true)" != "$2" ]; }
 step_done() { mkdir -p "$STAMPS"; echo "$2" > "$STAMPS/$1"; }
 
-# 0. system prerequisites (fast; always checked)
-"$REPO/tools/check_prereqs.sh" "$PYTHON"
+# 0. system packages (fast when present; installed as root, else named); chromium for the browser tests
+"$REPO/tools/install_system_packages.sh" $([ "${DEV:-0}" = 1 ] && echo --browser) "$PYTHON"
 
 cd "$REPO"
 
@@ -82,11 +82,10 @@ mapfile -t iface_files < <(find dptracker_interfaces -type f -not -name '*~' | L
 # bump the step's recipe version when its commands below change
 iface_hash="$( (echo "interfaces-recipe-1"; hash_files "${iface_files[@]}") | sha256sum | cut -d' ' -f1)"
 if step_needed interfaces "$iface_hash"; then
-    if command -v ninja >/dev/null 2>&1; then gen=Ninja; else gen="Unix Makefiles"; fi
-    log "building dptracker_interfaces ($gen) in $BUILD_DIR"
+    log "building dptracker_interfaces in $BUILD_DIR"
     rm -rf "$BUILD_DIR"; mkdir -p "$BUILD_DIR"
     export AMENT_PREFIX_PATH="$VENV"
-    cmake -S dptracker_interfaces -B "$BUILD_DIR" -G "$gen" \
+    cmake -S dptracker_interfaces -B "$BUILD_DIR" -G Ninja \
         -DCMAKE_INSTALL_PREFIX="$VENV" -DCMAKE_PREFIX_PATH="$VENV" \
         -DPython3_EXECUTABLE="$VPY" -DBUILD_TESTING=OFF -DCMAKE_BUILD_TYPE=Release \
         > "$BUILD_DIR/configure.log" 2>&1 || { cat "$BUILD_DIR/configure.log"; exit 1; }
@@ -123,5 +122,9 @@ if step_needed editable "$root_hash"; then
     ln -sfn "$REPO/config" "$share/config"
     step_done editable "$root_hash"
 fi
+
+# 5. the bundled model's default inference path, exported into the cache ($DPTRACKER_CACHE) unless it is
+#    there, so that a first dptracker-node starts on it (with the graphs cached: a check of seconds)
+"$VPY" -m dptracker_core.tracker.default_path
 
 log "ok: $VENV is ready (run Python as $VPY)"
