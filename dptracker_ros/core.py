@@ -7,7 +7,8 @@ frame replaced before the worker took it counts as dropped, so latency stays
 bounded when the camera is faster than the model) and in a ring of recent
 frames bounded in count and bytes; ``request_initialize`` / ``request_stop``
 append to one queue of requests that the worker applies in arrival order (a
-stop sent right after an initialize ends that track). Only the worker touches
+stop sent right after an initialize ends that track; a full queue refuses at
+once, as busy). Only the worker touches
 the tracker, and runtime settings replaced by the executor take effect at the
 next frame.
 
@@ -37,6 +38,7 @@ INPUT_ERROR_HOLD_S = 5.0        # health stays ERROR this long after a bad frame
 LOG_REPEAT_S = 30.0             # the same error message is logged at most this often
 TIME_BASE_JUMP_NS = 1_000_000_000   # stamps further back than this start a new time base (bag loop, restart)
 IDLE_BOX = (0.0, 0.0, 0.0, 0.0)
+REQUEST_QUEUE_DEPTH = 1000      # requests waiting for the worker; more are refused at once as busy
 
 
 @dataclasses.dataclass(frozen=True)
@@ -111,7 +113,8 @@ class TrackingCore:
     """Runs ``tracker`` (a dptracker_core Tracker or anything with its initialize/track/config, colour given per call)."""
 
     def __init__(self, tracker, outputs: Outputs, decode: Callable[[object], object], settings: Settings,
-                 frame_buffer_size: int = 30, frame_buffer_bytes: int = 256 << 20):
+                 frame_buffer_size: int = 30, frame_buffer_bytes: int = 256 << 20,
+                 request_queue_depth: int = REQUEST_QUEUE_DEPTH):
         self.tracker = tracker
         self.stats = TrackStatistics()
         self.matcher = GroundTruthMatcher()
@@ -119,6 +122,7 @@ class TrackingCore:
         self._decode = decode
         self._buffer_size = frame_buffer_size
         self._buffer_bytes = frame_buffer_bytes
+        self._request_queue_depth = request_queue_depth
         self._cond = threading.Condition()
         # Everything below is guarded by self._cond.
         self._settings = settings
@@ -137,6 +141,7 @@ class TrackingCore:
         self._last_processed_stamp = -1       # worker only
         # A backend exported in the background wakes the worker, which adopts it even without frames.
         self._backend_ready = False
+        self._path_error: str | None = None   # why the prepared inference path was not adopted
         if (prepared := getattr(tracker, "prepared", None)) is not None:
             prepared.add_done_callback(self._wake_for_backend)
 
@@ -167,6 +172,7 @@ class TrackingCore:
             self._cond.notify()
         if self._worker.is_alive():
             self._worker.join()
+        self.tracker.cancel_prepared_backend()
 
     def reset(self, reason: str) -> None:
         """End the stream: forget frames, refuse pending requests with ``reason``, end the track."""
@@ -214,7 +220,6 @@ class TrackingCore:
                 refused = InitAnswer(False, f"no image received yet on {topic}: initialize needs a frame to "
                                             "take the target from", 0)
             else:
-                refused = None
                 frame = next((f for f in reversed(self._recent) if f.stamp_ns == stamp_ns), None)
                 note = ""
                 if frame is None:
@@ -222,16 +227,25 @@ class TrackingCore:
                     if stamp_ns:
                         note = (f"; no frame with stamp {stamp_ns} ns in the last {len(self._recent)} frames, "
                                 f"used the latest ({frame.stamp_ns} ns)")
-                self._requests.append(_Initialize(frame, tuple(float(v) for v in box), note, answer))
-                self._cond.notify()
+                busy = self._enqueue(_Initialize(frame, tuple(float(v) for v in box), note, answer))
+                refused = InitAnswer(False, busy, 0) if busy else None
         if refused is not None:
             answer(refused)
 
-    def request_stop(self, answer: Callable[[str], None]) -> None:
-        """Queue the end of the track; ``answer`` gets what was stopped once the worker applied it."""
+    def request_stop(self, answer: Callable[[str], None]) -> str | None:
+        """Queue the end of the track; ``answer`` gets what was stopped once the worker applied it.
+        Returns instead why it was refused (the queue is full), unanswered."""
         with self._cond:
-            self._requests.append(_Stop(answer))
-            self._cond.notify()
+            return self._enqueue(_Stop(answer))
+
+    def _enqueue(self, request: _Initialize | _Stop) -> str | None:
+        """``request`` queued for the worker, or (the queue full) why not; the lock held."""
+        if len(self._requests) >= self._request_queue_depth:
+            return (f"busy: {len(self._requests)} requests are waiting for the tracker (the most it queues); "
+                    "try again later")
+        self._requests.append(request)
+        self._cond.notify()
+        return None
 
     def ground_truth_received(self, stamp_ns: int, box: Sequence[float]) -> None:
         if not all(math.isfinite(v) for v in box):   # a NaN would poison the track's CLE mean for good
@@ -266,6 +280,9 @@ class TrackingCore:
             messages.append(last_error[1])
         elif state == TrackState.LOST:
             level = WARN
+        if self._path_error is not None:
+            level = max(level, WARN)
+            messages.append(self._path_error)
         values = {"state": state.name, "track_id": track_id, **summary,
                   **{name: counters.get(name, 0) for name in
                      ("frames_out_of_order", "time_base_resets", "ground_truth_ignored", "worker_errors",
@@ -316,7 +333,8 @@ class TrackingCore:
             path = self.tracker.switch_to_prepared_backend()
         except Exception as error:  # noqa: BLE001 -- any export failure: keep tracking on the current path
             self.tracker.path = dataclasses.replace(previous, reason=f"the export failed: {error}")
-            self._log(ERROR, f"inference path stays {previous}: the export failed: {error}")
+            self._path_error = f"inference path stays {previous}: the export failed: {error}"
+            self._log(ERROR, self._path_error)
             return
         if path is not None:
             self._log(INFO, f"inference path switched from {previous} to {path} between frames: {path.reason}")
@@ -420,12 +438,9 @@ class TrackingCore:
         started = time.perf_counter()
         try:
             result = self.tracker.track(converted.image, color=converted.color)
-        except TrackerInputError as error:
-            self._report_error(f"input error: track {track_id} ended: {error}")
-            with self._cond:
-                if self._track_id == track_id:
-                    self._track_id = 0
-            self._publish(frame, converted, TrackOutput(0, TrackState.IDLE, IDLE_BOX, 0.0), settings, None, None)
+        except TrackerInputError as error:   # the tracker checks before it changes: one bad frame is skipped
+            self._report_error(f"input error: frame refused, track {track_id} goes on: {error}")
+            self.stats.frame_rejected()
             return
         inference_s = time.perf_counter() - started
         with self._cond:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import fnmatch
+import re
 import signal
 import sys
 import time
@@ -32,12 +33,13 @@ from lifecycle_msgs.msg import State
 from rcl_interfaces.msg import SetParametersResult
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.exceptions import ParameterException
+from rclpy.exceptions import ParameterException, ParameterNotDeclaredException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
+from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_srvs.srv import Trigger
 
@@ -62,8 +64,10 @@ TRACK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history
 # REP-2003: publishers of images use reliable (system default) QoS; keep one, the newest.
 DEBUG_IMAGE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 RELIABLE_IMAGE_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-# Requests beyond the depth would be dropped unanswered; a ground station may send bursts.
-SERVICE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+# A request DDS drops is never answered: it must hold a burst until the executor takes it (one request a
+# round), far beyond the core's own queue, which refuses the excess at once as busy.
+SERVICE_QOS = QoSProfile(depth=10 * core.REQUEST_QUEUE_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
+                         history=HistoryPolicy.KEEP_LAST)
 NO_FRAME_WARN_S = 3.0   # active without a frame this long while images go elsewhere: /diagnostics says so
 QUIET_CAMERA_WARN_S = 10.0   # ... and this long when no image topic is published at all
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
@@ -109,6 +113,12 @@ def draw_track(image, color: str, track: Track):
     return canvas
 
 
+def did_you_mean(name: str, known) -> str:
+    """"; did you mean 'x'?" for the one of ``known`` closest to ``name``, or nothing."""
+    close = difflib.get_close_matches(name, sorted(known), n=1)
+    return f"; did you mean '{close[0]}'?" if close else ""
+
+
 def params_files(argv: list[str]) -> list[str]:
     """The ``--params-file`` arguments among the ROS arguments of ``argv``."""
     files, in_ros_args = [], False
@@ -122,21 +132,36 @@ def params_files(argv: list[str]) -> list[str]:
     return files
 
 
+def load_params_file(path: str):
+    # Opened binary: PyYAML decodes it as rcl's libyaml does, a byte that is no text is a YAMLError,
+    # and its errors name the file.
+    with Path(path).open("rb") as file:
+        return yaml.safe_load(file)
+
+
 def params_file_error(path: str) -> str | None:
-    """Why ``path`` cannot be a parameters file, or None (rcl would raise a traceback instead)."""
+    """Why ``path`` cannot be a parameters file, in one line naming it, or None (rclpy.init would log a
+    line of its own, then fail with rcl's source locations)."""
     try:
-        yaml.safe_load(Path(path).read_text())
+        load_params_file(path)
     except OSError as error:
         return f"params file {path}: {error.strerror}"
+    except yaml.reader.ReaderError as error:
+        return f"params file {path} is not UTF-8 YAML text: {error.reason} at position {error.position}"
     except yaml.YAMLError as error:
         return f"params file {path} is not YAML: {one_line(error)}"
+    try:   # rcl's own parser, on this file alone: the structure and the values it accepts
+        remove_ros_args(["dptracker", "--ros-args", "--params-file", path])
+    except RCLError as error:
+        reason = re.search(r"'\. Error: (.*?)\s*(?:, at /|$)", str(error), re.DOTALL)
+        return f"params file {path} is not a ROS parameters file: {reason[1] if reason else one_line(error)}"
     return None
 
 
 def params_file_sections(path: str, node_name: str) -> tuple[list[str], list[str]]:
     """The node sections of a parameters file that apply to ``node_name`` (fully qualified), and all of them."""
     try:
-        content = yaml.safe_load(Path(path).read_text())
+        content = load_params_file(path)
     except (OSError, yaml.YAMLError):
         return [], []
     sections = [str(key) for key in content] if isinstance(content, dict) else []
@@ -168,6 +193,7 @@ class TrackerNode(LifecycleNode):
         self._active = False
         self._last_frame_at = 0.0            # time.monotonic() of activation or of the last frame
         self._silence_logged = False
+        self._namesake_logged = False
         self._subscriptions_live: list = []
         self._publishers_live: list = []
 
@@ -210,9 +236,7 @@ class TrackerNode(LifecycleNode):
         unknown = sorted(name for name in self._parameter_overrides
                          if name not in declared and not name.startswith("qos_overrides."))
         for name in unknown:
-            close = difflib.get_close_matches(name, sorted(declared), n=1)
-            self.get_logger().warning(f"unknown parameter '{name}' ignored"
-                                      + (f"; did you mean '{close[0]}'?" if close else ""))
+            self.get_logger().warning(f"unknown parameter '{name}' ignored{did_you_mean(name, declared)}")
         node_name = self.get_fully_qualified_name()
         for path in params_files:
             applying, sections = params_file_sections(path, node_name)
@@ -229,6 +253,14 @@ class TrackerNode(LifecycleNode):
                                                found_score=self._params["found_score_threshold"],
                                                lost_frames=self._params["lost_frames"]),
             cle_threshold=self._params["cle_threshold"], publish_debug_image=self._params["publish_debug_image"])
+
+    def _check_undeclared_parameters(self, parameter_list) -> None:
+        # rclpy 7.1's own check names none: it lists the generator it has just used up.
+        undeclared = [p.name for p in parameter_list if p.name not in self._parameters]
+        if undeclared and not self._allow_undeclared_parameters:
+            raise ParameterNotDeclaredException(
+                ", ".join(f"'{name}'{did_you_mean(name, self._parameters)}" for name in undeclared))
+        super()._check_undeclared_parameters(parameter_list)
 
     def _check_parameters(self, parameters) -> SetParametersResult:
         reason = threshold_error({**self._params, **{p.name: p.value for p in parameters}})
@@ -299,6 +331,7 @@ class TrackerNode(LifecycleNode):
             self.create_subscription(Track, "~/ground_truth", self._on_ground_truth, GROUND_TRUTH_QOS))
         self._active = True
         self._last_frame_at, self._silence_logged = time.monotonic(), False
+        self._namesakes()
         self.get_logger().info(f"tracking {self.image_topic}"
                                + (f" and {self.compressed_topic}" if self._params["subscribe_compressed"] else "")
                                + f"; publishing {self.track_publisher.topic_name}")
@@ -412,7 +445,9 @@ class TrackerNode(LifecycleNode):
             response.success, response.message = False, reason
             return response
         future, answer = self._answering()
-        self.tracking.request_stop(answer)
+        if (busy := self.tracking.request_stop(answer)) is not None:
+            response.success, response.message = False, busy
+            return response
         response.success, response.message = True, await future
         return response
 
@@ -434,6 +469,8 @@ class TrackerNode(LifecycleNode):
             message = health.message if self._active else f"{label}; {health.message}"
         if (silence := self._silence()) is not None:
             level, message = max(level, core.WARN), f"{message}; {silence}"
+        if (namesakes := self._namesakes()) is not None:
+            level, message = max(level, core.WARN), f"{message}; {namesakes}"
         recording_error = self.recording_error or (self.recorder.error if self.recorder else None)
         if recording_error:
             level = max(level, core.WARN)
@@ -481,6 +518,20 @@ class TrackerNode(LifecycleNode):
                   + (", ".join(existing) + " (remap with -r image:=TOPIC)" if existing else "none"))
         if not self._silence_logged:
             self._silence_logged = True
+            self.get_logger().warning(reason)
+        return reason
+
+    def _namesakes(self) -> str | None:
+        """While other nodes with this node's full name are in the graph: that they are (logged once)."""
+        others = self.get_node_names_and_namespaces().count((self.get_name(), self.get_namespace())) - 1
+        if others < 1:
+            self._namesake_logged = False
+            return None
+        reason = (f"{others} other node(s) named {self.get_fully_qualified_name()} in the graph: they publish "
+                  "the same topics and answer the same services; give each its own namespace "
+                  "(-r __ns:=/uav2) or name (-r __node:=NAME)")
+        if not self._namesake_logged:
+            self._namesake_logged = True
             self.get_logger().warning(reason)
         return reason
 

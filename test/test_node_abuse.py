@@ -95,6 +95,19 @@ def test_huge_boxes_are_refused_with_memory_bounded(running, side):
     assert peak_rss_kb(node) < PEAK_RSS_LIMIT_KB
 
 
+def test_a_1x1_frame_is_refused_and_the_track_goes_on(running):
+    import numpy as np
+
+    node, peer, _ = running
+    track_id = _still_tracks(peer, node)
+    peer.image_publisher.publish(peer.image_message(np.zeros((1, 1, 3), np.uint8)))
+    status = peer.wait_diagnostic("frame refused", node)
+    assert status.level == status.ERROR
+    assert f"track {track_id} goes on: frame size changed from 640x480 to 1x1" in status.message, status.message
+    track = peer.publish_and_wait_track(peer.image_message(moving_block_frame(2)), node)
+    assert track.track_id == track_id and track.state != track.STATE_IDLE
+
+
 def test_initialize_then_stop_back_to_back_ends_idle(running):
     node, peer, _ = running
     for round_index in range(20):
@@ -133,6 +146,21 @@ def test_bursts_of_requests_are_all_answered(running):
     messages = [f.result().message for f in stops]
     assert messages[0] == f"track {answers[-1].track_id} ended"
     assert messages[1:] == ["no track was running"] * 99
+
+
+def test_a_burst_three_times_the_request_queue_is_answered_in_full(running):
+    from rclpy.qos import QoSProfile
+
+    node, peer, _ = running
+    burst = 3000
+    stop_client = peer.node.create_client(peer.Trigger, "/dptracker/stop", qos_profile=QoSProfile(depth=burst))
+    peer.spin_until(stop_client.service_is_ready, 10, "the client", node)
+    peer.call(stop_client, peer.Trigger.Request(), node, attempts=3)   # the node knows where to answer
+    stops = [stop_client.call_async(peer.Trigger.Request()) for _ in range(burst)]
+    peer.spin_until(lambda: all(f.done() for f in stops), 60, f"{burst} stop answers", node)
+    answers = [f.result() for f in stops]
+    assert all(a.success or a.message.startswith("busy: ") for a in answers), {a.message for a in answers}
+    _still_tracks(peer, node)
 
 
 def test_stamps_jumping_back_60_s_are_still_tracked(running):
@@ -182,6 +210,20 @@ def test_score_threshold_above_found_score_threshold_is_rejected(running):
     assert not result.successful
     assert "score_threshold 0.9 must not exceed found_score_threshold 0.4" in result.reason
     _still_tracks(peer, node)
+
+
+def test_a_misspelt_parameter_is_refused_naming_it_and_its_close_match(running):
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    node, peer, _ = running
+    client = peer.node.create_client(SetParameters, "/dptracker/set_parameters")
+    peer.spin_until(client.service_is_ready, 10, "/dptracker/set_parameters", node)
+    misspelt = Parameter(name="score_treshold",
+                         value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=0.3))
+    result = peer.call(client, SetParameters.Request(parameters=[misspelt]), node).results[0]
+    assert not result.successful
+    assert "'score_treshold'; did you mean 'score_threshold'?" in result.reason, result.reason
 
 
 def test_sigint_while_tracking_exits_cleanly_and_the_bag_holds_every_track(running):

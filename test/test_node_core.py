@@ -29,6 +29,9 @@ class FakeTracker:
     def switch_to_prepared_backend(self):
         return None
 
+    def cancel_prepared_backend(self):
+        self.prepared = None
+
     def initialize(self, image, box, color=None):
         if not all(math.isfinite(v) for v in box):
             raise TrackerInputError("non-finite box")
@@ -260,6 +263,51 @@ def test_bad_input_is_reported_and_a_failing_tracker_ends_the_track_not_the_work
     assert outputs.wait_tracks(2)[-1] == (4, core.TrackOutput(0, TrackState.IDLE, core.IDLE_BOX, 0.0))
 
 
+def test_a_frame_the_tracker_refuses_is_skipped_and_the_track_goes_on(running):
+    tracking, tracker, outputs = running
+    answers = Answers()
+    start_track(tracking, answers, stamp=1)
+    track_id = answers.values[-1].track_id
+    outputs.wait_tracks(1)
+    tracker.fail_with = TrackerInputError("frame size changed from 64x48 to 1x1; call initialize() again")
+    tracking.frame_received(frame(2))
+    deadline = time.monotonic() + 5
+    while tracking.stats.summary()["frames_rejected"] < 1 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    health = tracking.health()
+    assert health.level == core.ERROR, health
+    assert f"frame refused, track {track_id} goes on: frame size changed from 64x48 to 1x1" in health.message
+    assert health.values["track_id"] == track_id
+    tracker.fail_with = None
+    tracking.frame_received(frame(3))
+    stamp, output = outputs.wait_tracks(2)[-1]
+    assert (stamp, output.track_id, output.state) == (3, track_id, TrackState.TRACKING)
+    assert 2 not in [stamp for stamp, _output in outputs.tracks]
+
+
+def test_requests_beyond_the_queue_depth_are_refused_at_once_as_busy():
+    tracker, outputs = FakeTracker(), Recorder()
+    tracking = make_core(tracker, outputs, request_queue_depth=2)
+    tracking.start()
+    try:
+        start_track(tracking, Answers(), stamp=1)
+        tracker.gate = threading.Event()
+        tracking.frame_received(frame(2))
+        assert tracker.started.wait(5)   # the worker is held in track()
+        stops = Answers()
+        assert tracking.request_stop(stops) is None and tracking.request_stop(stops) is None
+        busy = tracking.request_stop(stops)
+        assert busy.startswith("busy: 2 requests are waiting"), busy
+        refused = Answers()
+        tracking.request_initialize(2, (10, 10, 5, 5), refused, "/image")
+        assert [(a.success, a.message) for a in refused.values] == [(False, busy)]
+        tracker.gate.set()
+        assert stops.wait(2) == ["track 1 ended", "no track was running"]
+    finally:
+        tracker.gate.set()
+        tracking.close()
+
+
 def test_boxes_larger_than_the_image_are_refused(running):
     tracking, _tracker, _outputs = running
     tracking.frame_received(frame(1))
@@ -312,7 +360,7 @@ def test_a_backend_made_in_the_background_is_adopted_without_waiting_for_a_frame
     tracker, outputs = FakeTracker(), Recorder()
     exported = InferencePath("openvino", "fp32", "exported")
     tracker.path = InferencePath("torch", "fp32", "while openvino fp32 is exported")
-    tracker.prepared = PreparedBackend(exported, lambda: release.wait(10) and "exported backend")
+    tracker.prepared = PreparedBackend(exported, lambda _cancel: release.wait(10) and "exported backend")
     adopted = []
 
     def switch():
@@ -336,5 +384,35 @@ def test_a_backend_made_in_the_background_is_adopted_without_waiting_for_a_frame
             time.sleep(0.01)
         assert any("switched from torch fp32 to openvino fp32" in message for _, message in outputs.logs)
         assert outputs.tracks == []   # no frame was needed
+    finally:
+        tracking.close()
+
+
+def test_a_failed_background_export_turns_health_to_warn_with_the_reason():
+    from dptracker_core.tracker import PreparedBackend
+    from dptracker_core.tracker.paths import InferencePath
+
+    tracker, outputs = FakeTracker(), Recorder()
+    tracker.path = InferencePath("torch", "fp32", "while openvino fp32 is exported")
+
+    def failing(_cancel):
+        raise RuntimeError("exporting /cache/x/openvino failed (killed by SIGKILL)")
+    tracker.prepared = PreparedBackend(InferencePath("openvino", "fp32", "exported"), failing)
+
+    def switch():
+        prepared, tracker.prepared = tracker.prepared, None
+        return prepared.result() if prepared is not None and prepared.done() else None
+    tracker.switch_to_prepared_backend = switch
+    tracking = make_core(tracker, outputs)
+    assert tracking.health().level == core.OK
+    tracking.start()
+    try:
+        deadline = time.monotonic() + 5
+        while tracking.health().level == core.OK and time.monotonic() < deadline:
+            time.sleep(0.01)
+        health = tracking.health()
+        assert health.level == core.WARN
+        assert "inference path stays torch fp32: the export failed: exporting /cache/x/openvino failed " \
+               "(killed by SIGKILL)" in health.message
     finally:
         tracking.close()

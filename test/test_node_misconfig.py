@@ -56,12 +56,44 @@ def test_unknown_parameters_and_a_params_file_for_another_node_are_warnings(tiny
     assert f"params file {misspelled} sets nothing" not in output
 
 
-@pytest.mark.parametrize("case", ["missing_params_file", "other_variant"])
+def test_two_nodes_of_the_same_name_both_warn_and_say_so_in_diagnostics(tiny_checkpoint, tmp_path):
+    warning = "1 other node(s) named /dptracker in the graph"
+    with NodeProcess(tmp_path / "first.log", checkpoint=tiny_checkpoint) as first, \
+            NodeProcess(tmp_path / "second.log", checkpoint=tiny_checkpoint) as second:
+        peer = RosPeer()
+        try:
+            peer.wait_ready(first)
+            status = peer.wait_diagnostic(warning, first, timeout=60)
+            assert status.level == status.WARN
+            peer.spin_until(lambda: warning in first.output() and warning in second.output(), 10,
+                            "the warning in both nodes' logs", second)
+        finally:
+            peer.close()
+        assert first.stop() == 0 and second.stop() == 0
+    for node in (first, second):
+        assert node.output().count(warning) == 1, node.output()   # logged once, not every second
+
+
+PARAMS_FILES = {   # content, and what the error line says after the file's name
+    "binary_params_file": (b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR", " is not UTF-8 YAML text: invalid start byte"),
+    "params_file_without_ros__parameters": (
+        b"dptracker:\n  ros__parameters: 5\n",
+        " is not a ROS parameters file: Cannot have a value before ros__parameters at line 2"),
+}
+
+
+@pytest.mark.parametrize("case", ["missing_params_file", *PARAMS_FILES, "other_variant"])
 def test_start_errors_are_one_whole_line(case, tiny_checkpoint, tmp_path):
     if case == "missing_params_file":
         missing = tmp_path / "missing.yaml"
         node = NodeProcess(tmp_path / "node.log", ros_args=("--params-file", str(missing)), checkpoint=tiny_checkpoint)
         expected = f"dptracker: error: params file {missing}: No such file or directory"
+    elif case in PARAMS_FILES:
+        content, reason = PARAMS_FILES[case]
+        params = tmp_path / "params.yaml"
+        params.write_bytes(content)
+        node = NodeProcess(tmp_path / "node.log", ros_args=("--params-file", str(params)), checkpoint=tiny_checkpoint)
+        expected = f"dptracker: error: params file {params}{reason}"
     else:
         node = NodeProcess(tmp_path / "node.log", checkpoint=tiny_checkpoint, variant="b")
         expected = "the keys fit build_model('t')"

@@ -78,6 +78,7 @@ def test_bad_boxes_are_refused(tiny_tracker, reference_frames, box, reason):
     (np.zeros((240, 320), np.uint8), "HxWx3"),
     (np.zeros((240, 320, 4), np.uint8), "HxWx3"),
     (np.zeros((240, 320, 3), np.float32), "uint8"),
+    (np.zeros((1, 1, 3), np.uint8), "1x1 is too small to track in"),
 ])
 def test_bad_images_are_refused(tiny_tracker, image, reason):
     with pytest.raises(TrackerInputError, match=reason):
