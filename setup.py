@@ -51,9 +51,11 @@ setup(
     python_requires='>=3.10',
     packages=find_packages(
         include=['dptracker_core', 'dptracker_core.*', 'dptracker_ros', 'dptracker_ros.*']),
-    # Bundled model weights, the traced graphs of T and B (dptracker_core/assets) and the console's page
-    # ship inside the packages.
-    package_data={'dptracker_core': ['assets/*.pth', 'assets/*.gate.json', 'assets/traced/*.onnx'], 'dptracker_ros': ['console/static/*']},
+    # Bundled model weights, the traced graphs of T and B, the bundled model's exported default path
+    # (dptracker_core/assets) and the console's page ship inside the packages.
+    package_data={'dptracker_core': ['assets/*.pth', 'assets/*.gate.json', 'assets/traced/*.onnx',
+                                     'assets/exports/*/*/*'],
+                  'dptracker_ros': ['console/static/*']},
     data_files=_data_files(),
     install_requires=['setuptools'],
     zip_safe=True,

@@ -15,13 +15,13 @@ from reference_data import reference_model
 
 pytestmark = pytest.mark.slow   # each first use exports T's graphs (about 25 s on one AVX2 core)
 
-# docs/inference.md's first lines, as a user would write them: no `if __name__ == "__main__":` guard.
+# docs/inference.md's first lines, as a user would write them: no `if __name__ == "__main__":` guard. Weights
+# of their own (the bundled model's default path ships exported: it would need no export).
 FIRST_USE = """\
 import numpy as np
-from dptracker_core.assets import bundled_checkpoint
 from dptracker_core.tracker import Tracker
 
-tracker = Tracker.from_checkpoint(bundled_checkpoint("t"), variant="t")
+tracker = Tracker.from_checkpoint({checkpoint!r}, variant="t")
 frame = np.zeros((480, 640, 3), np.uint8)
 frame[200:260, 300:380] = 200
 tracker.initialize(frame, (300, 200, 80, 60))
@@ -34,15 +34,27 @@ def export_children() -> list[psutil.Process]:
             if "dptracker_core.tracker.export_process" in " ".join(p.cmdline())]
 
 
+@pytest.fixture(scope="module")
+def reference_checkpoint(tmp_path_factory):
+    from dptracker_core.model import save_checkpoint
+
+    path = tmp_path_factory.mktemp("checkpoint") / "reference_t.pth"
+    save_checkpoint(path, reference_model("t"))
+    return str(path)
+
+
 @pytest.mark.parametrize("how", ["script", "stdin", "-c"])
-def test_an_unguarded_first_use_exports_tracks_and_exits(tmp_path, monkeypatch, how):
+def test_an_unguarded_first_use_exports_tracks_and_exits(tmp_path, monkeypatch, reference_checkpoint, how):
     monkeypatch.setenv("DPTRACKER_CACHE", str(tmp_path / "empty-cache"))
+    code = FIRST_USE.format(checkpoint=reference_checkpoint)
     script = tmp_path / "first_use.py"
-    script.write_text(FIRST_USE)
+    script.write_text(code)
     command = {"script": [sys.executable, str(script)], "stdin": [sys.executable, "-"],
-               "-c": [sys.executable, "-c", FIRST_USE]}[how]
-    done = subprocess.run(command, check=False, input=FIRST_USE if how == "stdin" else None, capture_output=True, text=True,
-                          timeout=300, cwd=tmp_path)
+               "-c": [sys.executable, "-c", code]}[how]
+    started = time.monotonic()
+    done = subprocess.run(command, check=False, input=code if how == "stdin" else None, capture_output=True,
+                          text=True, timeout=300, cwd=tmp_path)
+    print(f"first use ({how}): {time.monotonic() - started:.1f} s")
     assert done.returncode == 0, done.stderr
     assert "first use: openvino fp32" in done.stdout or "first use: onnxruntime fp32" in done.stdout, done.stdout
     assert list((tmp_path / "empty-cache").glob("*/openvino/dptracker_checksums.json"))
@@ -74,12 +86,10 @@ def test_a_killed_export_child_raises_at_once_and_leaves_nothing(tmp_path, when_
     assert export_children() == [] and list((tmp_path / "cache").iterdir()) == []
 
 
-def test_cancelling_a_background_export_ends_its_child(tmp_path, monkeypatch):
+def test_cancelling_a_background_export_ends_its_child(tmp_path, monkeypatch, reference_checkpoint):
     """What the node's cleanup and shutdown do: the export child is gone when the call returns."""
-    from dptracker_core.assets import bundled_checkpoint
-
     monkeypatch.setenv("DPTRACKER_CACHE", str(tmp_path / "cache"))
-    tracker = Tracker.from_checkpoint(bundled_checkpoint("t"), variant="t", backend="openvino", precision="fp32",
+    tracker = Tracker.from_checkpoint(reference_checkpoint, variant="t", backend="openvino", precision="fp32",
                                       export_in_background=True)
     assert str(tracker.path) == "torch fp32" and "no DPTracker export" in tracker.path.reason
     deadline = time.monotonic() + 60

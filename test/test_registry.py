@@ -44,3 +44,23 @@ def test_a_damaged_export_is_found_named_and_removed(tmp_path, damage):
     problem = cache_problem(None, "openvino", tmp_path / "cache")
     assert problem.startswith("the cached export was damaged and is removed") and str(folder) in problem
     assert not folder.exists() and list((tmp_path / "cache").iterdir()) == []
+
+
+def test_the_bundled_model_ships_its_default_path_and_a_first_use_installs_it(tmp_path):
+    """A first start of the bundled model needs no export: its OpenVINO graphs ship, for this code and
+    these versions (after a change to the model or export code: tools/ship_traced_graphs.py)."""
+    from dptracker_core.assets import bundled_checkpoint
+    from dptracker_core.export.integrity import export_damage
+    from dptracker_core.model import build_model, load_checkpoint
+    from dptracker_core.tracker.registry import SHIPPED_EXPORTS, cache_folder, weights_fingerprint
+
+    model = build_model("t", mine=False)
+    load_checkpoint(model, bundled_checkpoint("t"))
+    fingerprint = weights_fingerprint(model)
+    shipped = SHIPPED_EXPORTS / fingerprint / "openvino"
+    assert shipped.is_dir(), f"no shipped export for the bundled model's fingerprint {fingerprint}: " \
+                             "run tools/ship_traced_graphs.py"
+    assert export_damage(shipped) is None
+    assert cache_problem(model, "openvino", tmp_path / fingerprint) is None
+    assert (tmp_path / fingerprint / "openvino" / "search.bin").read_bytes() == (shipped / "search.bin").read_bytes()
+    assert cache_folder(model, tmp_path / fingerprint).name == fingerprint

@@ -5,7 +5,8 @@
 
 Traces T's and B's default graphs (template and search) afresh and ships their skeletons, so that a
 first export of any weights of these architectures needs no tracing (see
-``dptracker_core/export/traced.py``). Run it after a change to the model or export code, or to the
+``dptracker_core/export/traced.py``); then ships the bundled model's default path (its OpenVINO
+graphs, ``dptracker_core/assets/exports/``), so that its first start needs no export at all. Run it after a change to the model or export code, or to the
 pinned torch/ONNX versions: ``test/test_export.py`` fails until the shipped graphs fit the code.
 About three minutes on one core.
 """
@@ -34,7 +35,25 @@ def main() -> int:
         for skeleton in sorted((pathlib.Path(tmp) / "traced").glob("*.onnx")):
             shutil.copyfile(skeleton, SHIPPED / skeleton.name)
             print(f"{SHIPPED / skeleton.name}: {skeleton.stat().st_size / 1e3:.0f} kB")
+        ship_bundled_default_path()
     return 0
+
+
+def ship_bundled_default_path() -> None:
+    """The bundled model's default path (OpenVINO fp32 wherever OpenVINO is installed: its gate passes no
+    reduced path) exported into the package, so that its first start needs no export."""
+    from dptracker_core.assets import bundled_checkpoint
+    from dptracker_core.model import build_model, load_checkpoint
+    from dptracker_core.tracker.registry import SHIPPED_EXPORTS, cache_folder, exported_graphs
+
+    model = build_model("t", mine=False)
+    load_checkpoint(model, bundled_checkpoint("t"))
+    exported = exported_graphs(model, "openvino")
+    shutil.rmtree(SHIPPED_EXPORTS, ignore_errors=True)
+    target = SHIPPED_EXPORTS / cache_folder(model).name / "openvino"
+    shutil.copytree(exported.directory, target)
+    size = sum(p.stat().st_size for p in target.iterdir())
+    print(f"{target}: {size / 1e6:.1f} MB")
 
 
 if __name__ == "__main__":

@@ -3,9 +3,9 @@
 A fresh interpreter started by ``subprocess``, not ``multiprocessing``: it never imports its caller's
 main module (so a caller's script needs no ``if __name__ == "__main__":`` guard, and standard input
 or ``python -c`` work too), and its input is a file, so nothing is written to a pipe that a dying child
-would leave unread. It runs at the lowest CPU priority on one thread, so that a tracker exporting in the
-background keeps its cores, and it ends when its caller does (its standard input, a pipe the caller
-holds, reaches its end).
+would leave unread. It runs at the lowest CPU priority (nice 19 and, on Linux, SCHED_IDLE) on one
+thread, so that a tracker exporting in the background keeps its cores, and it ends when its caller
+does (its standard input, a pipe the caller holds, reaches its end).
 
 ``SOURCE`` is a model file (``save_model``) for the steps that trace the network, else the folder of
 the export the step converts.
@@ -87,6 +87,9 @@ def main(argv: list[str] | None = None) -> int:
     restore_default_signals()
     threading.Thread(target=_end_with_the_caller, name="caller-watch", daemon=True).start()
     os.nice(19)
+    # Linux: run only on CPU time nothing else wants, so a tracker beside it is never slowed.
+    with contextlib.suppress(AttributeError, OSError):
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
     import torch
 
     torch.set_num_threads(1)

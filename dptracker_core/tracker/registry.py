@@ -67,8 +67,32 @@ def _remove_stale_partials(directory: pathlib.Path) -> None:
                     partial.unlink()
 
 
+# Exports shipped with the package, by the fingerprint of their weights: the bundled model's default path,
+# so that its first start needs no export (``tools/ship_traced_graphs.py`` makes them).
+SHIPPED_EXPORTS = pathlib.Path(__file__).resolve().parent.parent / "assets" / "exports"
+
+
+def _install_shipped(directory: pathlib.Path) -> None:
+    """Copy the package's own intact export for ``directory`` (``<cache>/<fingerprint>/<kind>``), if it
+    ships one, into place."""
+    shipped = SHIPPED_EXPORTS / directory.parent.name / directory.name
+    if not shipped.is_dir() or export_damage(shipped) is not None:
+        return
+    directory.parent.mkdir(parents=True, exist_ok=True)
+    partial = pathlib.Path(tempfile.mkdtemp(prefix=f".{directory.name}-", dir=directory.parent))
+    try:
+        shutil.copytree(shipped, partial, dirs_exist_ok=True)
+        with contextlib.suppress(OSError):   # another process installed it first
+            os.rename(partial, directory)
+    finally:
+        shutil.rmtree(partial, ignore_errors=True)
+
+
 def _read_export(directory: pathlib.Path, kind):
-    """The export in ``directory``; FileNotFoundError where there is none, or a damaged one (removed)."""
+    """The export in ``directory`` (installed from the package's own where it ships one); FileNotFoundError
+    where there is none, or a damaged one (removed)."""
+    if not directory.exists():
+        _install_shipped(directory)
     exported = kind.read(directory)
     damage = export_damage(directory)
     if damage is not None:
@@ -208,6 +232,8 @@ def exported_graphs(model: DPTracker, kind: str, cache_dir: str | os.PathLike | 
     calibrated, "openvino-segments" in fp32), exporting on first use; ``cancel``, once set, ends a
     running export (``ExportCancelled``)."""
     root = cache_folder(model, cache_dir)
+    with contextlib.suppress(FileNotFoundError):   # the earlier steps' exports are needed only to make it
+        return _read_export(root / kind, _reader(kind))
     if kind in SEGMENTED_KINDS:
         segments = _export_once(root / "segments-onnx", _reader(kind), "segments-onnx", model, cancel)
         return _export_once(root / kind, _reader(kind), kind, segments, cancel)
