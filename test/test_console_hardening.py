@@ -1,8 +1,9 @@
 """dptracker-console against hostile or broken input, over real HTTP and WebSocket connections: every
-WebSocket message is answered (or the socket closed with a reason), malformed Host headers are a 400,
-every response carries the security headers and no version banner, and with the tracker node killed
-Stop and initialize fail at once, saying which service is not available. The console's output never
-shows a traceback.
+WebSocket message is answered (or the socket closed with a reason), a fast burst too, in order;
+malformed Host headers are a 400, every response carries the security headers and no version banner,
+and with the tracker node killed Stop and initialize fail at once, saying which service is not
+available. At its start the console prints its URL once the node answers (or says that it does not),
+and a Stop sent right away reaches the node. The console's output never shows a traceback.
 
 All requests go to 127.0.0.1 inside the private network namespace of `make test`.
 """
@@ -10,6 +11,7 @@ import asyncio
 import json
 import signal
 import socket
+import sys
 import time
 
 import aiohttp
@@ -134,6 +136,32 @@ def test_every_websocket_message_is_answered(console):
     assert_no_traceback(process)
 
 
+def test_a_fast_burst_of_bad_messages_is_answered_in_order(console):
+    """3000 bad messages as fast as the socket takes them, read meanwhile: 3000 refusals, in order."""
+    _process, base = console
+    ws = base.replace("http://", "ws://") + f"/ws?token={TOKEN}"
+    count = 3000
+
+    async def send_all(socket_):
+        for index in range(count):
+            await socket_.send_str(json.dumps({"type": f"bogus-{index}"}))
+
+    async def refusals(socket_) -> list[str]:
+        reasons = []
+        while len(reasons) < count:
+            reasons.append((await next_of(socket_, "refused"))["reason"])
+        return reasons
+
+    async def check():
+        async with aiohttp.ClientSession() as session, session.ws_connect(ws) as socket_:
+            await next_of(socket_, "hello")
+            _, reasons = await asyncio.wait_for(asyncio.gather(send_all(socket_), refusals(socket_)), 60)
+            assert reasons == [f"unknown command type 'bogus-{index}' (known: init, stop)" for index in range(count)]
+            await socket_.send_str('{"type": "stop"}')
+            assert not (await next_of(socket_, "result"))["ok"]
+    asyncio.run(check())
+
+
 def test_oversized_message_closes_the_socket_with_a_reason(console):
     process, base = console
     ws = base.replace("http://", "ws://") + f"/ws?token={TOKEN}"
@@ -154,13 +182,22 @@ def test_oversized_message_closes_the_socket_with_a_reason(console):
 
 
 @pytest.mark.parametrize("host", ["evil.example:127.0.0.1", "127.0.0.1:99999", "127.0.0.1:80:80", "[::1]:x", "[::1]]",
-                                  "127.0.0.1:port"])
+                                  "127.0.0.1:port", "[::1", "::1]", "::1", "[::1]x", "[::1]:80:80", "[]", ":80",
+                                  "[127.0.0.1]", "[v1.x]", "user@127.0.0.1", "127.0.0.1:+80", "127.0.0.1:-1", ""])
 def test_malformed_host_header_is_a_400(console, host):
     process, base = console
     status, headers, body = get(port_of(base), f"/?token={TOKEN}", host)
     assert status == 400 and "malformed Host header" in body, (status, body)
     assert_security_headers(headers, host)
     assert process.running()
+
+
+def test_well_formed_loopback_hosts_are_served(console):
+    _process, base = console
+    port = port_of(base)
+    for host in ("127.0.0.1", f"127.0.0.1:{port}", f"localhost:{port}", "[::1]", f"[::1]:{port}", "[0:0::1]"):
+        status, _headers, body = get(port, f"/?token={TOKEN}", host)
+        assert status == 200, (host, status, body)
 
 
 def test_security_headers_on_every_response(console):
@@ -250,3 +287,53 @@ def test_commands_fail_at_once_when_the_node_was_killed(node_and_console):
     asyncio.run(check())
     assert console_.running()
     assert_no_traceback(console_)
+
+
+def test_without_the_node_the_console_says_so_before_its_url(console):
+    process, _base = console
+    output = process.output()
+    missing = output.find("/dptracker not found")
+    assert 0 <= missing < output.find("open http://"), output
+
+
+@pytest.fixture
+def running_node(tiny_checkpoint, tmp_path):
+    """A tracker node whose services answer before any console starts."""
+    with NodeProcess(tmp_path / "node.log", checkpoint=tiny_checkpoint) as node:
+        peer = RosPeer("dptracker_console_startup_peer")
+        try:
+            peer.wait_ready(node)
+        finally:
+            peer.close()
+        yield node
+
+
+async def first_stop(ws: str) -> dict:
+    """The answer to a Stop sent as soon as the WebSocket is open."""
+    async with aiohttp.ClientSession() as session, session.ws_connect(ws) as socket_:
+        await socket_.send_str('{"type": "stop"}')
+        return await next_of(socket_, "result", timeout=40)
+
+
+@pytest.mark.slow   # a node and two consoles: about 15 s
+def test_a_stop_right_after_start_reaches_the_node(running_node, repo_root, tmp_path):
+    """The URL comes once the node's services are found; on a socket bound before the console started
+    (make demo CONSOLE=1), a Stop sent before that waits for them rather than failing."""
+    with ConsoleProcess(tmp_path / "console.log", "--port", "0", token=TOKEN) as console_:
+        result = asyncio.run(first_stop(console_.wait_url().split("?")[0] + f"ws?token={TOKEN}"))
+        assert "not available" not in result["message"], result
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    hold_port = [sys.executable, str(repo_root / "tools" / "hold_port.py"), f"127.0.0.1:{port}", "3", "--"]
+    with ConsoleProcess(tmp_path / "held.log", "--listen-fd", "3", token=TOKEN, prefix=hold_port) as console_:
+        ws = f"ws://127.0.0.1:{port}/ws?token={TOKEN}"
+        deadline = time.monotonic() + 30
+        while True:   # hold_port binds the port a moment after its start
+            try:
+                result = asyncio.run(first_stop(ws))
+                break
+            except aiohttp.ClientConnectorError:
+                assert time.monotonic() < deadline, console_.output()
+                time.sleep(0.05)
+        assert "not available" not in result["message"], (result, console_.output())

@@ -18,10 +18,11 @@ from dptracker_ros.console.protocol import (
     decode_frame,
     encode_frame,
     finite_or_none,
+    host_of,
     is_loopback,
     parse_command,
 )
-from dptracker_ros.console.server import ConsoleServer, Viewer
+from dptracker_ros.console.server import QUEUED_EVENTS, UNSENT_ANSWERS, ConsoleServer, Viewer
 from dptracker_ros.conversions import ImageConversionError
 from dptracker_ros.errors import StartupError
 
@@ -113,10 +114,25 @@ def test_unsupported_image_is_a_conversion_error():
 
 
 @pytest.mark.parametrize("host, loopback", [("127.0.0.1", True), ("127.4.5.6", True), ("::1", True),
-                                            ("[::1]", True), ("localhost", True), ("0.0.0.0", False),
+                                            ("localhost", True), ("0.0.0.0", False), ("[::1", False),
                                             ("::", False), ("192.168.1.5", False), ("example.com", False)])
 def test_is_loopback(host, loopback):
     assert is_loopback(host) is loopback
+
+
+@pytest.mark.parametrize("header, host", [("127.0.0.1", "127.0.0.1"), ("127.0.0.1:8642", "127.0.0.1"),
+                                          ("[::1]", "::1"), ("[0:0::1]:80", "::1"), ("LocalHost:1", "localhost"),
+                                          ("example.com", "example.com"), ("127.0.0.1:", "127.0.0.1")])
+def test_host_of_a_host_header(header, host):
+    assert host_of(header) == host
+
+
+@pytest.mark.parametrize("header", ["[::1", "::1]", "::1", "[::1]]", "[[::1]", "[::1]x", "[::1]:x", "[]",
+                                    "[127.0.0.1]", "[v1.x]", ":80", "", "127.0.0.1:80:80", "127.0.0.1:65536",
+                                    "127.0.0.1:+80", "user@127.0.0.1", "127.0.0.1/x", "a b", "127.0.0.1:\u0668\u0660"])
+def test_host_of_refuses_a_malformed_host_header(header):
+    with pytest.raises(ValueError):
+        host_of(header)
 
 
 def test_token_policy():
@@ -160,8 +176,56 @@ def test_a_command_failing_unexpectedly_is_answered_with_the_reason():
     server, bridge = ConsoleServer(None, True, 15.0, 80), BrokenBridge()
     server.attach(bridge)
     viewer = Viewer(7, socket=None)
-    asyncio.run(server._command(viewer, '{"type": "stop"}'))
-    answer = json.loads(viewer._events[-1])
+
+    async def command():
+        await server._command(viewer, '{"type": "stop"}')
+        await asyncio.gather(*server._commands)
+    asyncio.run(command())
+    answer = json.loads(viewer._answers[-1][1])
     assert answer == {"type": "refused", "reason": "the console failed on this command: RuntimeError: the executor is gone"}
     assert bridge.errors == ["command of viewer 7 failed: RuntimeError: the executor is gone"]
 
+
+
+class RecordingSocket:
+    """A WebSocket stand-in that yields to the loop on each message and records them, with the most
+    answers its viewer held unsent meanwhile."""
+
+    def __init__(self, broken: bool = False):
+        self.closed, self.broken = False, broken
+        self.sent, self.most_unsent, self.viewer = [], 0, None
+
+    async def send_str(self, text: str) -> None:
+        await asyncio.sleep(0)
+        if self.broken:
+            raise ConnectionResetError("gone")
+        self.most_unsent = max(self.most_unsent, len(self.viewer._answers))
+        self.sent.append(text)
+
+
+def test_a_viewer_gets_every_answer_in_order_and_loses_only_old_events():
+    async def check():
+        socket_ = RecordingSocket()
+        socket_.viewer = viewer = Viewer(1, socket_)
+        pump = asyncio.create_task(viewer.pump())
+        for index in range(2 * QUEUED_EVENTS):     # more than it keeps: the oldest go
+            viewer.send(f"event {index}")
+        answers = [f"answer {index}" for index in range(5 * UNSENT_ANSWERS)]
+        for text in answers:                       # as the reader sends them: it waits for room
+            viewer.send(text, answer=True)
+            await viewer.room()
+        expected = [f"event {index}" for index in range(QUEUED_EVENTS, 2 * QUEUED_EVENTS)] + answers
+        while len(socket_.sent) < len(expected):
+            await asyncio.sleep(0)
+        pump.cancel()
+        assert socket_.sent == expected
+        assert socket_.most_unsent <= UNSENT_ANSWERS
+
+        broken = RecordingSocket(broken=True)
+        broken.viewer = viewer = Viewer(2, broken)
+        pump = asyncio.create_task(viewer.pump())
+        for index in range(UNSENT_ANSWERS):
+            viewer.send(f"answer {index}", answer=True)
+        await asyncio.wait_for(viewer.room(), 1.0)   # the browser is gone: its reader goes on to find that
+        await pump
+    asyncio.run(asyncio.wait_for(check(), 30))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import threading
+import time
 from collections.abc import Callable
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -38,6 +39,13 @@ SERVICE_TIMEOUT_S = 30.0             # a live node may take a while to initialis
 # call goes with a question any live node answers at once; no answer to that this soon: given up.
 PRESENCE_TIMEOUT_S = 1.5
 GRAPH_CHECK_S = 1.0
+# After its start the console gives discovery this long to find the node: it prints its URL once the
+# node has answered, and a command that comes earlier waits for that. A service seen is not enough: the
+# node may not have matched this console's reply reader yet and then drops its answer, so the console
+# asks ~/get_parameters (asked again after DISCOVERY_ASK_S).
+DISCOVERY_S = 5.0
+DISCOVERY_POLL_S = 0.05
+DISCOVERY_ASK_S = 0.5
 
 
 class ServiceUnavailable(RuntimeError):
@@ -60,12 +68,16 @@ class ConsoleBridge(Node):
         self.cle_threshold: float | None = None
         self._asking_parameters = False
         self._status: dict | None = None
+        self._discovery_ends = time.monotonic() + DISCOVERY_S
+        self._node_answered = False
 
         self.create_subscription(Track, f"{self.target}/track", self._on_track, TRACK_QOS)
         self.create_subscription(TrackError, f"{self.target}/error", self._on_error, TRACK_QOS)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, DIAGNOSTICS_QOS)
         self.init_client = self.create_client(InitTrack, f"{self.target}/initialize")
         self.stop_client = self.create_client(Trigger, f"{self.target}/stop")
+        # Created last: its reply reader is announced after the others, so the node that answers on it
+        # has matched those too (discovery data arrives in order).
         self.parameters_client = self.create_client(GetParameters, f"{self.target}/get_parameters")
         self.create_timer(GRAPH_CHECK_S, self._watch_graph)
         self._watch_graph()
@@ -156,7 +168,28 @@ class ConsoleBridge(Node):
     async def stop(self) -> Trigger.Response:
         return await self._call(self.stop_client, Trigger.Request())
 
+    async def wait_for_node(self) -> str | None:
+        """None once the node has answered; else, DISCOVERY_S after the start, why not."""
+        clients = (self.init_client, self.stop_client, self.parameters_client)
+        while not self._node_answered:
+            left = self._discovery_ends - time.monotonic()
+            if left <= 0:
+                if all(client.service_is_ready() for client in clients):
+                    return f"{self.target} did not answer within {DISCOVERY_S:g} s"
+                return f"{self.target} not found: its services did not appear in {DISCOVERY_S:g} s (is it running?)"
+            if not all(client.service_is_ready() for client in clients):
+                await asyncio.sleep(DISCOVERY_POLL_S)
+                continue
+            try:
+                await asyncio.wait_for(self._send(self.parameters_client, GetParameters.Request()),
+                                       min(left, DISCOVERY_ASK_S))
+            except (TimeoutError, ServiceUnavailable):
+                continue
+            self._node_answered = True
+        return None
+
     async def _call(self, client: Client, request):
+        await self.wait_for_node()   # at once, but in the console's first DISCOVERY_S
         if not client.service_is_ready():
             raise ServiceUnavailable(f"{client.srv_name} is not available: is {self.target} running (and active)?")
         answer = self._send(client, request)

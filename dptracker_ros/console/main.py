@@ -6,7 +6,9 @@
 
 The access checks happen before anything is bound: ``--no-token`` is refused unless the address is
 a loopback one. The URL to open, token included, goes to standard output only: ROS logging would
-hand it to every /rosout subscriber (transient local: later ones too) and to the ROS log files.
+hand it to every /rosout subscriber (transient local: later ones too) and to the ROS log files. It is
+printed once the tracker node has answered, or after a warning when it has not within
+bridge.DISCOVERY_S, so that a Stop right away reaches the node.
 The rclpy executor spins in its own thread; the web server runs on asyncio.
 """
 from __future__ import annotations
@@ -124,14 +126,21 @@ async def serve(server: ConsoleServer, bridge: ConsoleBridge, args, sock: socket
     bridge.get_logger().info(f"console for {bridge.target} ({'token required' if token else 'no token'}) "
                              f"listening on {console_url(host, port, None)}; the URL to open is on its "
                              "standard output")
-    print(f"{PROG}: console for {bridge.target}: open {console_url(host, port, token)}{where}", flush=True)
+
+    async def announce() -> None:
+        if (missing := await bridge.wait_for_node()) is not None:
+            bridge.get_logger().warning(f"{missing}; Stop and initialize fail until it is up")
+        print(f"{PROG}: console for {bridge.target}: open {console_url(host, port, token)}{where}", flush=True)
+
     stopped = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stopped.set)
+    announcing = asyncio.create_task(announce())   # a signal meanwhile: no URL
     try:
         await stopped.wait()
     finally:
+        announcing.cancel()
         await runner.cleanup()
 
 

@@ -11,6 +11,7 @@ import ipaddress
 import itertools
 import json
 import math
+import re
 import reprlib
 import struct
 from collections.abc import Mapping
@@ -27,6 +28,9 @@ MIN_BOX_PX = 1.0
 # parser's recursion and big-number arithmetic out of reach of a message.
 MAX_NESTING = 8
 MAX_NUMBER_CHARS = 32
+# RFC 3986 host (IP-literal or reg-name; an IPv4 address is a reg-name) and port, ASCII only.
+_HOST_HEADER = re.compile(r"(?:\[(?P<literal>[0-9A-Fa-f:.]+)\]|(?P<name>(?:[\w.~!$&'()*+,;=-]|%[0-9A-Fa-f]{2})+))"
+                          r"(?::(?P<port>[0-9]*))?", re.ASCII)
 
 
 class CommandError(ValueError):
@@ -64,9 +68,24 @@ def is_loopback(host: str) -> bool:
     if host == "localhost":
         return True
     try:
-        return ipaddress.ip_address(host.strip("[]")).is_loopback
+        return ipaddress.ip_address(host).is_loopback
     except ValueError:
         return False
+
+
+def host_of(header: str) -> str:
+    """The host of a Host header (``host[:port]``, RFC 9110 7.2), an IPv6 address without its brackets.
+
+    ValueError unless it is exactly that: a bracketed host is an IPv6 address, a name has only RFC 3986's
+    characters, a port is digits below 65536 (urllib's urlsplit would let ``[::1]]`` or ``a@b`` through)."""
+    match = _HOST_HEADER.fullmatch(header)
+    if match is None:
+        raise ValueError(f"not host[:port]: {header!r}")
+    if match["port"] and int(match["port"]) > 65535:
+        raise ValueError(f"port {match['port']} is out of range")
+    if match["literal"] is not None:
+        return str(ipaddress.IPv6Address(match["literal"]))
+    return match["name"].lower()
 
 
 def encode_frame(msg, jpeg_quality: int) -> tuple[bytes, FrameInfo]:

@@ -6,8 +6,10 @@ must name a loopback address too, and a browser's WebSocket must come from the p
 with the token turned off, that is what keeps other web sites (DNS rebinding, cross-site
 WebSockets) away from the tracker. Every response forbids framing, sniffing and referrers and lets
 the page load nothing but its own files; the Server header names the console, not its versions.
-Every WebSocket message is answered: commands are bounded before they are parsed, and a command
-that fails in any way is answered with the reason.
+Every WebSocket message is answered: commands are bounded before they are parsed, a bad one is
+refused at once (refusals in the order of the messages), and a command that fails in any way is
+answered with the reason. A browser that sends faster than it reads its answers is slowed down (its
+socket is read no further meanwhile), never left without them.
 
 Steering: the last command wins. Every browser may initialise or stop; each command and its answer
 go to every browser, so all watchers see who did what. Frames: the newest image, JPEG-encoded at up
@@ -26,16 +28,29 @@ import json
 import time
 from urllib.parse import quote
 
-from aiohttp import WSMsgType, web, web_response
+from aiohttp import WSMsgType, hdrs, web, web_response
 
 from ..conversions import ImageConversionError, stamp_to_ns
 from .bridge import ConsoleBridge, ServiceUnavailable
-from .protocol import CommandError, FrameInfo, InitCommand, StopCommand, encode_frame, is_loopback, parse_command
+from .protocol import (
+    CommandError,
+    FrameInfo,
+    InitCommand,
+    StopCommand,
+    encode_frame,
+    host_of,
+    is_loopback,
+    parse_command,
+)
 
 MAX_MESSAGE_BYTES = 64 * 1024        # a command is a few hundred bytes
 SHOWN_FRAMES = 300                   # frames a drag may refer to (20 s at 15 fps)
 REPLAYED_EVENTS = 300                # recent tracks and errors a new browser gets, to fill its plot
 QUEUED_EVENTS = 1000                 # per browser; a browser that falls this far behind loses the oldest
+# Per browser, its socket is read no further while this many answers to it wait to be sent, or this
+# many of its commands wait for the node: a client that sends faster than that is slowed, never unanswered.
+UNSENT_ANSWERS = 100
+COMMANDS_IN_FLIGHT = 8
 IMAGE_ERROR_REPEAT_S = 5.0
 STATIC_FILES = {"console.js": "text/javascript", "console.css": "text/css"}
 TOKEN_PLACEHOLDER = "__TOKEN__"
@@ -58,17 +73,33 @@ def _reason(error: Exception) -> str:
 
 
 class Viewer:
-    """One browser: its socket and what is waiting to be sent to it."""
+    """One browser: its socket and what is waiting to be sent to it, in the order it came: answers to
+    its own messages (never dropped) and events (the oldest dropped beyond QUEUED_EVENTS)."""
 
     def __init__(self, number: int, socket: web.WebSocketResponse):
         self.number, self.socket = number, socket
-        self._events: collections.deque[str] = collections.deque(maxlen=QUEUED_EVENTS)
+        self.commands = asyncio.Semaphore(COMMANDS_IN_FLIGHT)
+        self._order = itertools.count()
+        self._answers: collections.deque[tuple[int, str]] = collections.deque()
+        self._events: collections.deque[tuple[int, str]] = collections.deque(maxlen=QUEUED_EVENTS)
         self._frame: bytes | None = None
         self._wake = asyncio.Event()
+        self._room = asyncio.Event()
+        self._room.set()
 
-    def send(self, text: str) -> None:
-        self._events.append(text)
+    def send(self, text: str, answer: bool = False) -> None:
+        (self._answers if answer else self._events).append((next(self._order), text))
+        if len(self._answers) >= UNSENT_ANSWERS:
+            self._room.clear()
         self._wake.set()
+
+    async def room(self) -> None:
+        """Returns once fewer than UNSENT_ANSWERS answers wait (at once when the socket is gone)."""
+        await self._room.wait()
+
+    def _next_text(self) -> str:
+        answer_first = self._answers and (not self._events or self._answers[0][0] < self._events[0][0])
+        return (self._answers if answer_first else self._events).popleft()[1]
 
     def offer_frame(self, packet: bytes) -> None:
         self._frame = packet
@@ -79,13 +110,17 @@ class Viewer:
             while not self.socket.closed:
                 await self._wake.wait()
                 self._wake.clear()
-                while self._events:
-                    await self.socket.send_str(self._events.popleft())
+                while self._answers or self._events:
+                    await self.socket.send_str(self._next_text())
+                    if len(self._answers) < UNSENT_ANSWERS:
+                        self._room.set()
                 if self._frame is not None:
                     packet, self._frame = self._frame, None
                     await self.socket.send_bytes(packet)
         except ConnectionError:   # the browser went away; its handler removes it
             pass
+        finally:
+            self._room.set()
 
 
 class ConsoleServer:
@@ -100,6 +135,7 @@ class ConsoleServer:
         self._recent: collections.deque[str] = collections.deque(maxlen=REPLAYED_EVENTS)
         self._image_ready = asyncio.Event()
         self._image_error: tuple[str, float] = ("", 0.0)     # the last one reported, and when
+        self._commands: set[asyncio.Task] = set()
         files = importlib.resources.files(__package__) / "static"
         self._index = (files / "index.html").read_text()
         self._static = {name: (files / name).read_bytes() for name in STATIC_FILES}
@@ -122,14 +158,15 @@ class ConsoleServer:
 
     # thread-safe entry points for the bridge (they run on the loop) -------------------
 
-    def publish(self, event: dict) -> None:
+    def publish(self, event: dict, answering: Viewer | None = None) -> None:
+        """Sends ``event`` to every browser; to ``answering`` as the answer to its command."""
         text = json.dumps(event)
         if event["type"] in ("track", "error"):
             self._recent.append(text)
         elif event["type"] in ("status", "config", "diagnostics"):
             self._latest[event["type"]] = text
         for viewer in self.viewers:
-            viewer.send(text)
+            viewer.send(text, answer=viewer is answering)
 
     def image_arrived(self) -> None:
         self._image_ready.set()
@@ -144,10 +181,11 @@ class ConsoleServer:
 
     @web.middleware
     async def _check_access(self, request: web.Request, handler):
+        hosts = request.headers.getall(hdrs.HOST, [])
         try:
-            host = request.url.host or ""
-        except ValueError:   # not a host[:port] at all
-            return web.Response(status=400, text=f"malformed Host header {request.host!r}", headers=NO_CACHE)
+            (host,) = (host_of(header) for header in hosts)
+        except ValueError:   # none, several, or not a host[:port]
+            return web.Response(status=400, text=f"malformed Host header {', '.join(hosts)!r}", headers=NO_CACHE)
         if self.loopback and not is_loopback(host):
             return web.Response(status=403, text=f"host {request.host!r} refused: this console serves "
                                                  "loopback addresses only", headers=NO_CACHE)
@@ -183,34 +221,50 @@ class ConsoleServer:
             viewer.send(text)
         self.viewers.add(viewer)
         pump = asyncio.create_task(viewer.pump())
-        commands = set()
         try:
             async for message in socket:
                 if message.type == WSMsgType.TEXT:
-                    task = asyncio.create_task(self._command(viewer, message.data))
-                    commands.add(task)
-                    task.add_done_callback(commands.discard)
+                    await self._command(viewer, message.data)
                 elif message.type == WSMsgType.BINARY:
                     self._refuse(viewer, "binary messages are not accepted: commands are JSON text")
+                await viewer.room()
         finally:
             self.viewers.discard(viewer)
             pump.cancel()
         return socket
 
     def _refuse(self, viewer: Viewer, reason: str) -> None:
-        viewer.send(json.dumps({"type": "refused", "reason": reason}))
+        viewer.send(json.dumps({"type": "refused", "reason": reason}), answer=True)
 
     async def _command(self, viewer: Viewer, text: str) -> None:
-        """Runs one command; the answer goes to every browser (last command wins), a refusal to its sender."""
+        """Refuses a bad message at once, so refusals keep the messages' order; starts a good command,
+        which runs while the next messages are read."""
         try:
-            await self._run_command(viewer, parse_command(text, self._shown))
+            command = parse_command(text, self._shown)
         except CommandError as error:
             self._refuse(viewer, str(error))
-        except Exception as error:  # noqa: BLE001  answered, not left in the task to be logged as never retrieved
-            self.bridge.get_logger().error(f"command of viewer {viewer.number} failed: {_reason(error)}")
-            self._refuse(viewer, f"the console failed on this command: {_reason(error)}")
+        except Exception as error:  # noqa: BLE001  answered like any failure
+            self._failed(viewer, error)
+        else:
+            await viewer.commands.acquire()
+            task = asyncio.create_task(self._run_command(viewer, command))
+            self._commands.add(task)
+            task.add_done_callback(self._commands.discard)
 
     async def _run_command(self, viewer: Viewer, command: InitCommand | StopCommand) -> None:
+        """Runs one command; the answer goes to every browser (last command wins), a failure to its sender."""
+        try:
+            await self._call_node(viewer, command)
+        except Exception as error:  # noqa: BLE001  answered, not left in the task to be logged as never retrieved
+            self._failed(viewer, error)
+        finally:
+            viewer.commands.release()
+
+    def _failed(self, viewer: Viewer, error: Exception) -> None:
+        self.bridge.get_logger().error(f"command of viewer {viewer.number} failed: {_reason(error)}")
+        self._refuse(viewer, f"the console failed on this command: {_reason(error)}")
+
+    async def _call_node(self, viewer: Viewer, command: InitCommand | StopCommand) -> None:
         name = "init" if isinstance(command, InitCommand) else "stop"
         try:
             if isinstance(command, InitCommand):
@@ -222,7 +276,7 @@ class ConsoleServer:
                 result = {"ok": response.success, "message": response.message}
         except ServiceUnavailable as error:
             result = {"ok": False, "message": str(error)}
-        self.publish({"type": "result", "command": name, "viewer": viewer.number, **result})
+        self.publish({"type": "result", "command": name, "viewer": viewer.number, **result}, answering=viewer)
 
     # frames -------------------------------------------------------------------------
 
