@@ -116,8 +116,8 @@ def inference_threads(requested: int | str, backend: str, cpus: int | None = Non
     """Inference threads for ``requested`` (a count, or ``auto``) on ``backend``.
 
     ``auto``: OpenVINO and onnxruntime take every usable CPU up to two and leave one to the ROS side
-    beyond that (measured in the node at 10 Hz on a 2-core AMD EPYC: two threads tracked 100 % of the
-    frames at p95 94 ms, one thread 82-94 % at p95 204-223 ms). torch's OpenMP threads spin-wait, so a
+    beyond that (measured in the node at 10 Hz on a 2-core AMD EPYC, docs/benchmarks/epyc-avx2.md: two
+    threads kept up with every frame, one did not). torch's OpenMP threads spin-wait, so a
     torch thread that shares its core with anything else runs many times slower: torch leaves one
     CPU free whenever there is more than one."""
     if requested != AUTO:
