@@ -27,7 +27,7 @@ import traceback
 from collections.abc import Callable, Sequence
 from typing import Protocol
 
-from dptracker_core.tracker import TrackerConfig, TrackerInputError, TrackState
+from dptracker_core.tracker import ConfidenceConfig, TrackerInputError, TrackState
 
 from .errors import InputError
 from .levels import ERROR, OK, WARN
@@ -53,7 +53,7 @@ class ReceivedFrame:
 class Settings:
     """The runtime-settable parameters, replaced as a whole (never mutated) by the executor."""
 
-    tracker_config: TrackerConfig
+    confidence: ConfidenceConfig
     cle_threshold: float
     publish_debug_image: bool
 
@@ -110,7 +110,8 @@ class Outputs(Protocol):
 
 
 class TrackingCore:
-    """Runs ``tracker`` (a dptracker_core Tracker or anything with its initialize/track/config, colour given per call)."""
+    """Runs ``tracker`` (a dptracker_core Tracker or anything with its initialize/track/set_confidence, colour given
+    per call)."""
 
     def __init__(self, tracker, outputs: Outputs, decode: Callable[[object], object], settings: Settings,
                  frame_buffer_size: int = 30, frame_buffer_bytes: int = 256 << 20,
@@ -362,7 +363,7 @@ class TrackingCore:
     def _apply_settings(self) -> Settings:
         with self._cond:
             settings = self._settings
-        self.tracker.config = settings.tracker_config
+        self.tracker.set_confidence(settings.confidence)
         return settings
 
     def _stop(self, request: _Stop) -> None:

@@ -15,7 +15,6 @@ no ROS. Callbacks only hand messages to it; the worker publishes through the
 """
 from __future__ import annotations
 
-import dataclasses
 import difflib
 import fnmatch
 import re
@@ -44,7 +43,7 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_srvs.srv import Trigger
 
 from dptracker_core.assets import bundled_checkpoint
-from dptracker_core.tracker import Tracker, set_torch_threads
+from dptracker_core.tracker import ConfidenceConfig, Tracker, set_torch_threads
 from dptracker_core.tracker.paths import inference_threads
 from dptracker_interfaces.msg import Track, TrackError
 from dptracker_interfaces.srv import InitTrack
@@ -248,10 +247,9 @@ class TrackerNode(LifecycleNode):
 
     def _settings(self) -> core.Settings:
         return core.Settings(
-            tracker_config=dataclasses.replace(self._stored_tracker_config,
-                                               lost_score=self._params["score_threshold"],
-                                               found_score=self._params["found_score_threshold"],
-                                               lost_frames=self._params["lost_frames"]),
+            confidence=ConfidenceConfig(lost_score=self._params["score_threshold"],
+                                        found_score=self._params["found_score_threshold"],
+                                        lost_frames=self._params["lost_frames"]),
             cle_threshold=self._params["cle_threshold"], publish_debug_image=self._params["publish_debug_image"])
 
     def _check_undeclared_parameters(self, parameter_list) -> None:
@@ -301,7 +299,6 @@ class TrackerNode(LifecycleNode):
         tracker = Tracker.from_checkpoint(
             checkpoint, variant=params["variant"], backend=params["backend"], device=params["device"],
             precision=params["precision"], num_threads=params["num_threads"], export_in_background=True)
-        self._stored_tracker_config = tracker.config   # the checkpoint's settings; parameters go on top
         self.get_logger().info(f"loaded {checkpoint} (DPTracker-{params['variant'].upper()} on {params['device']}); "
                                f"inference path {tracker.path}: {tracker.path.reason}")
         self.track_publisher = self.create_lifecycle_publisher(Track, "~/track", TRACK_QOS)

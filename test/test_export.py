@@ -1,4 +1,6 @@
 """Exported graphs (onnxruntime, OpenVINO) give the torch tracker's boxes."""
+import dataclasses
+
 import numpy as np
 import onnx
 import pytest
@@ -7,11 +9,10 @@ import torch
 from dptracker_core.crop import sample_target
 from dptracker_core.export.cli import main as export_main
 from dptracker_core.model import save_checkpoint
-from dptracker_core.tracker import PreparedBackend, Tracker
+from dptracker_core.model.reference import reference_model, run_sequence
+from dptracker_core.tracker import PreparedBackend, Stage, Tracker, TrackerSettings
 from dptracker_core.tracker.paths import InferencePath
 from dptracker_core.tracker.registry import create_backend
-
-from reference_data import reference_model, run_sequence
 
 pytestmark = pytest.mark.slow   # exports four graphs
 
@@ -53,12 +54,24 @@ def test_fp32_backends_match_torch(exported, backend, reference_frames, referenc
     np.testing.assert_allclose(run_sequence(tracker, reference_frames, reference_init_box), expected, rtol=0, atol=1e-2)
 
 
+class _FlatWindow(Stage):
+    """The score map's own peak, without the Hann window."""
+
+    def adjust_window(self, window, search):
+        return torch.ones_like(window)
+
+
+@dataclasses.dataclass(frozen=True)
+class _FlatWindowConfig:
+    def new_stage(self):
+        return _FlatWindow()
+
+
 @pytest.mark.parametrize("backend", ["onnxruntime", "openvino"])
 def test_the_window_is_a_graph_input(exported, backend, reference_frames, reference_init_box):
     """The search graph reads the box where the window it is given puts the peak, as torch does, so
-    a tracker's window setting needs no new export; and a softer window changes the track."""
+    a stage's window needs no new export; and a flat window changes the track."""
     from dptracker_core.model.head import hann_window
-    from dptracker_core.tracker.tracker import TrackerConfig
 
     variant, model, out = exported
     graph, torch_backend = create_backend(backend, model, cache_dir=out), create_backend("torch", model)
@@ -75,12 +88,12 @@ def test_the_window_is_a_graph_input(exported, backend, reference_frames, refere
         centre = ours.box[0, :2].numpy() * 16   # the box's centre lies in (or next to) the chosen cell
         assert abs(centre[0] - cell[1] - 0.5) < 1.5 and abs(centre[1] - cell[0] - 0.5) < 1.5
     frames = reference_frames if variant == "t" else reference_frames[:6]
-    soft = TrackerConfig(window_power=0.0)
-    expected = run_sequence(Tracker(model, config=soft), frames, reference_init_box)
+    flat = TrackerSettings(stages=(_FlatWindowConfig(),))
+    expected = run_sequence(Tracker(model, settings=flat), frames, reference_init_box)
     assert np.abs(expected - run_sequence(Tracker(model), frames, reference_init_box)).max() > 1.0
-    np.testing.assert_allclose(run_sequence(Tracker(backend=graph, config=soft), frames, reference_init_box),
+    np.testing.assert_allclose(run_sequence(Tracker(backend=graph, settings=flat), frames, reference_init_box),
                                expected, rtol=0, atol=1e-2)
-    assert torch.equal(hann_window(16, 1.0), Tracker(model).window)
+    assert torch.equal(hann_window(16), Tracker(model).window)
 
 
 def test_a_track_continues_across_the_switch_to_the_exported_path(exported, reference_frames, reference_init_box):

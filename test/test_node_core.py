@@ -8,7 +8,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from dptracker_core.tracker import TrackerConfig, TrackerInputError, TrackState
+from dptracker_core.tracker import ConfidenceConfig, TrackerInputError, TrackState
 from dptracker_ros import core
 
 FRAME = np.zeros((48, 64, 3), np.uint8)
@@ -18,16 +18,19 @@ class FakeTracker:
     """Boxes move by one pixel per frame; ``gate`` (when set) holds track() until released."""
 
     def __init__(self):
-        self.config = TrackerConfig()
+        self.confidence = ConfidenceConfig()
         self.box = None
         self.gate: threading.Event | None = None
         self.started = threading.Event()
         self.fail_with: Exception | None = None
-        self.configs_seen = []
+        self.confidences_seen = []
         self.path = "fake"
 
     def switch_to_prepared_backend(self):
         return None
+
+    def set_confidence(self, confidence):
+        self.confidence = confidence
 
     def cancel_prepared_backend(self):
         self.prepared = None
@@ -38,7 +41,7 @@ class FakeTracker:
         self.box = list(box)
 
     def track(self, image, color=None):
-        self.configs_seen.append(self.config)
+        self.confidences_seen.append(self.confidence)
         self.started.set()
         if self.gate is not None:
             self.gate.wait(10)
@@ -75,7 +78,7 @@ class Recorder:
         return self.tracks
 
 
-SETTINGS = core.Settings(TrackerConfig(), cle_threshold=20.0, publish_debug_image=False)
+SETTINGS = core.Settings(ConfidenceConfig(), cle_threshold=20.0, publish_debug_image=False)
 
 
 def make_core(tracker, outputs, **kwargs):
@@ -229,11 +232,11 @@ def test_stamps_going_back_start_a_new_time_base_logged_once(running):
 def test_runtime_settings_take_effect_at_the_next_frame(running):
     tracking, tracker, outputs = running
     start_track(tracking, Answers())
-    stricter = TrackerConfig(lost_score=0.5, found_score=0.6)
-    tracking.update_settings(dataclasses.replace(SETTINGS, tracker_config=stricter))
+    stricter = ConfidenceConfig(lost_score=0.5, found_score=0.6)
+    tracking.update_settings(dataclasses.replace(SETTINGS, confidence=stricter))
     tracking.frame_received(frame(2))
     outputs.wait_tracks(2)
-    assert tracker.configs_seen == [stricter]
+    assert tracker.confidences_seen == [stricter]
 
 
 def test_bad_input_is_reported_and_a_failing_tracker_ends_the_track_not_the_worker(running):

@@ -1,5 +1,7 @@
 """The tracker against the official tracker's boxes and crops, and its input checks."""
+import dataclasses
 import json
+import pathlib
 import time
 
 import cv2
@@ -10,18 +12,24 @@ import torch
 from dptracker_core.crop import sample_target
 from dptracker_core.images import read_rgb
 from dptracker_core.model import CheckpointError, build_model, save_checkpoint
+from dptracker_core.model.reference import reference_model, reference_path, run_sequence
 from dptracker_core.tracker import (
+    AppearanceConfig,
+    ConfidenceConfig,
+    SizeUpdateConfig,
+    Stage,
     Tracker,
     TrackerConfig,
     TrackerInputError,
     TrackerNotInitializedError,
+    TrackerSettings,
     TrackState,
     set_torch_threads,
-    stored_tracker_config,
+    stored_tracker_settings,
+    tracker_settings_from_flat,
 )
-from dptracker_core.tracker.postprocess import bound_size, clip_box, damp_aspect, damp_size, size_change_penalty
-
-from reference_data import reference_model, reference_path, run_sequence
+from dptracker_core.tracker.postprocess import bound_size, clip_box, damp_aspect, damp_size
+from dptracker_core.tracker.tracker import REMOVED_OPTIONS
 
 
 @pytest.fixture(scope="module", params=[pytest.param("b", marks=pytest.mark.slow), "t"])
@@ -103,30 +111,17 @@ def test_track_before_initialize_raises():
 
 
 def test_confidence_state_goes_lost_and_recovers(reference_frames, reference_init_box):
-    config = TrackerConfig(lost_score=1.1, found_score=2.0, lost_frames=2)
-    tracker = Tracker(reference_model("t"), config=config)
+    confidence = ConfidenceConfig(lost_score=1.1, found_score=2.0, lost_frames=2)
+    tracker = Tracker(reference_model("t"), settings=TrackerSettings(confidence=confidence))
     tracker.initialize(reference_frames[0], reference_init_box)
     states = [tracker.track(reference_frames[k]).state for k in range(1, 4)]
     assert states == [TrackState.TRACKING, TrackState.LOST, TrackState.LOST]
-    tracker.config = TrackerConfig(lost_score=0.0, found_score=0.0)
+    tracker.set_confidence(ConfidenceConfig(lost_score=0.0, found_score=0.0))
     assert tracker.track(reference_frames[4]).state == TrackState.TRACKING
-
-
-def test_recovery_widens_the_search_only_while_lost(reference_frames, reference_init_box, monkeypatch):
-    config = TrackerConfig(lost_score=1.1, found_score=2.0, lost_frames=1, recovery=True, recovery_factor=2.0)
-    tracker = Tracker(reference_model("t"), config=config)
-    tracker.initialize(reference_frames[0], reference_init_box)
-    factors = []
-    original = sample_target
-
-    def recording(image, box, factor, size):
-        factors.append(factor)
-        return original(image, box, factor, size)
-
-    monkeypatch.setattr("dptracker_core.tracker.tracker.sample_target", recording)
-    for k in range(1, 4):
-        tracker.track(reference_frames[k])
-    assert factors == [4.0, 8.0, 8.0]
+    with pytest.raises(ValueError, match="must not exceed found_score"):
+        ConfidenceConfig(lost_score=0.5, found_score=0.4)
+    with pytest.raises(ValueError, match="lost_frames"):
+        ConfidenceConfig(lost_frames=0)
 
 
 def test_reinitialize_starts_over(reference_frames, reference_init_box):
@@ -168,27 +163,27 @@ def test_damp_size_keeps_the_centre_and_interpolates_the_size_in_log_scale():
     np.testing.assert_allclose(damp_size(previous, box, 1.0), box)
 
 
-def _second_frame_box(model, config, frames, init_box):
-    """The second frame's box from a tracker with ``config`` on ``model``."""
-    tracker = Tracker(model, config=config)
+def _second_frame_box(model, stages, frames, init_box):
+    """The second frame's box from a tracker with ``stages`` on ``model``."""
+    tracker = Tracker(model, settings=TrackerSettings(stages=stages))
     tracker.initialize(frames[0], init_box)
     return np.array(tracker.track(frames[1]).box)
 
 
-def _official_and_configured_first_boxes(config, frames, init_box):
-    """The second frame's box from the official tracker and from one with ``config``."""
+def _official_and_staged_first_boxes(stages, frames, init_box):
+    """The second frame's box from the official tracker and from one with ``stages``."""
     model = reference_model("t")
-    return [_second_frame_box(model, TrackerConfig(), frames, init_box), _second_frame_box(model, config, frames, init_box)]
+    return [_second_frame_box(model, (), frames, init_box), _second_frame_box(model, stages, frames, init_box)]
 
 
 def test_size_update_rate_damps_the_networks_size_and_not_its_centre(reference_frames, reference_init_box):
-    network, ours = _official_and_configured_first_boxes(TrackerConfig(size_update_rate=0.25), reference_frames,
-                                                         reference_init_box)
+    network, ours = _official_and_staged_first_boxes((SizeUpdateConfig(rate=0.25),), reference_frames,
+                                                     reference_init_box)
     np.testing.assert_allclose(ours[:2] + ours[2:] / 2, network[:2] + network[2:] / 2, atol=1e-9)
     np.testing.assert_allclose(ours[2:], np.array(reference_init_box[2:]) ** 0.75 * network[2:] ** 0.25, rtol=1e-9)
     assert not np.allclose(ours[2:], network[2:])
-    with pytest.raises(ValueError, match="size_update_rate"):
-        TrackerConfig(size_update_rate=0.0)
+    with pytest.raises(ValueError, match="rate must be in"):
+        SizeUpdateConfig(rate=0.0)
 
 
 def test_damp_aspect_keeps_the_centre_and_area_and_interpolates_the_shape_in_log_scale():
@@ -202,14 +197,14 @@ def test_damp_aspect_keeps_the_centre_and_area_and_interpolates_the_shape_in_log
 
 
 def test_aspect_update_rate_keeps_the_first_frames_shape_at_zero(reference_frames, reference_init_box):
-    network, ours = _official_and_configured_first_boxes(TrackerConfig(aspect_update_rate=0.0), reference_frames,
-                                                         reference_init_box)
+    network, ours = _official_and_staged_first_boxes((SizeUpdateConfig(aspect_rate=0.0),), reference_frames,
+                                                     reference_init_box)
     np.testing.assert_allclose(ours[:2] + ours[2:] / 2, network[:2] + network[2:] / 2, atol=1e-9)
     np.testing.assert_allclose(ours[2] * ours[3], network[2] * network[3], rtol=1e-9)
     np.testing.assert_allclose(ours[2] / ours[3], reference_init_box[2] / reference_init_box[3], rtol=1e-9)
     assert not np.isclose(network[2] / network[3], reference_init_box[2] / reference_init_box[3])
-    with pytest.raises(ValueError, match="aspect_update_rate"):
-        TrackerConfig(aspect_update_rate=1.5)
+    with pytest.raises(ValueError, match="aspect_rate"):
+        SizeUpdateConfig(aspect_rate=1.5)
 
 
 def test_bound_size_keeps_the_centre_and_each_side_within_the_factor_of_the_first_frames():
@@ -221,14 +216,14 @@ def test_bound_size_keeps_the_centre_and_each_side_within_the_factor_of_the_firs
 
 
 def test_max_size_change_bounds_the_tracked_size_and_leaves_the_centre(reference_frames, reference_init_box):
-    network, ours = _official_and_configured_first_boxes(TrackerConfig(max_size_change=1.01), reference_frames,
-                                                         reference_init_box)
+    network, ours = _official_and_staged_first_boxes((SizeUpdateConfig(max_change=1.01),), reference_frames,
+                                                     reference_init_box)
     np.testing.assert_allclose(ours[:2] + ours[2:] / 2, network[:2] + network[2:] / 2, atol=1e-9)
     ratios = ours[2:] / np.array(reference_init_box[2:])
     assert np.all(ratios <= 1.01 + 1e-9) and np.all(ratios >= 1 / 1.01 - 1e-9)
     assert not np.allclose(ours[2:], network[2:])           # the network's size was outside the bound
-    with pytest.raises(ValueError, match="max_size_change"):
-        TrackerConfig(max_size_change=0.5)
+    with pytest.raises(ValueError, match="max_change"):
+        SizeUpdateConfig(max_change=0.5)
 
 
 def test_clip_margin_keeps_at_least_one_pixel_of_the_box_on_the_image():
@@ -237,68 +232,18 @@ def test_clip_margin_keeps_at_least_one_pixel_of_the_box_on_the_image():
         TrackerConfig(clip_margin=0)
 
 
-def test_size_change_penalty_is_one_without_change_and_falls_with_scale_and_aspect_change():
-    box = [0.0, 0.0, 40.0, 20.0]
-    assert size_change_penalty(box, [5.0, 5.0, 40.0, 20.0], 0.3) == 1.0       # moved, same size
-    assert size_change_penalty(box, [0.0, 0.0, 80.0, 40.0], 0.0) == 1.0       # k 0: no penalty
-    double, triple = (size_change_penalty(box, [0.0, 0.0, 40.0 * f, 20.0 * f], 0.3) for f in (2, 3))
-    assert 0.0 < triple < double < 1.0
-    # Growing and shrinking by the same factor cost the same (max(s, 1/s)).
-    assert size_change_penalty([0.0, 0.0, 80.0, 40.0], box, 0.3) == pytest.approx(double)
-    # Same area, other aspect ratio: penalised as well.
-    assert size_change_penalty(box, [0.0, 0.0, 20.0, 40.0], 0.3) < 1.0
-
-
-def test_scale_penalty_and_score_take_less_of_the_networks_size_change(reference_frames, reference_init_box):
-    model = reference_model("t")
-    configs = {"official": TrackerConfig(), "damped": TrackerConfig(size_update_rate=0.5),
-               "penalised": TrackerConfig(size_update_rate=0.5, scale_penalty=0.5),
-               "by_score": TrackerConfig(size_update_rate=0.5, size_rate_by_score=True)}
-    boxes, scores = {}, {}
-    for name, config in configs.items():
-        tracker = Tracker(model, config=config)
-        tracker.initialize(reference_frames[0], reference_init_box)
-        result = tracker.track(reference_frames[1])
-        boxes[name], scores[name] = np.array(result.box), result.score
-    start = np.log(reference_init_box[2:])
-    taken = {name: (np.log(box[2:]) - start) / (np.log(boxes["official"][2:]) - start) for name, box in boxes.items()}
-    np.testing.assert_allclose(taken["damped"], 0.5, rtol=1e-6)
-    penalty = size_change_penalty(reference_init_box, boxes["official"], 0.5)
-    assert penalty < 1.0
-    np.testing.assert_allclose(taken["penalised"], 0.5 * penalty, rtol=1e-6)
-    assert np.all(taken["by_score"] < 0.5)          # the peak's score is below 1
-    with pytest.raises(ValueError, match="scale_penalty"):
-        TrackerConfig(scale_penalty=-0.1)
-
-
-def test_window_power_sharpens_or_flattens_the_hann_window(reference_frames, reference_init_box):
-    from dptracker_core.tracker.postprocess import hann_window
-
-    hann = hann_window(16)
-    assert torch.equal(hann_window(16, 1.0), hann)
-    assert torch.equal(hann_window(16, 0.0), torch.ones_like(hann))
-    torch.testing.assert_close(hann_window(16, 2.0), hann * hann)
-    assert float(hann_window(16, 2.0).min()) < float(hann.min()) < float(hann_window(16, 0.5).min())
-    assert float(hann_window(16, 2.0).max()) == pytest.approx(float(hann.max()) ** 2)
-    with pytest.raises(ValueError, match="window_power"):
-        TrackerConfig(window_power=-0.5)
-    # The window picks the peak: the tracker's response is its window times the network's score map.
-    tracker = Tracker(reference_model("t"), config=TrackerConfig(window_power=2.0))
-    tracker.initialize(reference_frames[0], reference_init_box)
-    score = tracker.track(reference_frames[1]).score
-    torch.testing.assert_close(tracker.window, hann_window(16, 2.0))
-    assert 0.0 < score <= 1.0
-
-
 def test_checkpoint_carries_its_tracker_settings(tmp_path, tiny_checkpoint):
-    assert Tracker.from_checkpoint(tiny_checkpoint, backend="torch").config == TrackerConfig()
+    assert Tracker.from_checkpoint(tiny_checkpoint, backend="torch").settings == TrackerSettings()
     path = tmp_path / "tuned.pth"
     save_checkpoint(path, build_model("t", mine=False), tracker={"size_update_rate": 0.4})
-    assert Tracker.from_checkpoint(path, backend="torch").config.size_update_rate == 0.4
-    assert stored_tracker_config(path, lost_frames=7) == TrackerConfig(size_update_rate=0.4, lost_frames=7)
-    explicit = TrackerConfig(lost_score=0.1)
-    assert Tracker.from_checkpoint(path, backend="torch", config=explicit).config is explicit
-    for settings, reason in (({"size_rate": 0.4}, "not TrackerConfig fields"), ({"size_update_rate": 2}, "(0, 1]")):
+    assert Tracker.from_checkpoint(path, backend="torch").settings.stages == (SizeUpdateConfig(rate=0.4),)
+    assert stored_tracker_settings(path, lost_frames=7) == TrackerSettings(confidence=ConfidenceConfig(lost_frames=7),
+                                                                           stages=(SizeUpdateConfig(rate=0.4),))
+    explicit = TrackerSettings(confidence=ConfidenceConfig(lost_score=0.1))
+    assert Tracker.from_checkpoint(path, backend="torch", settings=explicit).settings is explicit
+    for settings, reason in (({"size_rate": 0.4}, "unknown tracker settings size_rate"),
+                             ({"size_update_rate": 2}, "(0, 1]"),
+                             ({"window_power": 2.0}, "would change the boxes: window_power=2.0")):
         save_checkpoint(path, build_model("t", mine=False), tracker=settings)
         with pytest.raises(CheckpointError, match=reason.replace("(", r"\(").replace("]", r"\]")):
             Tracker.from_checkpoint(path, backend="torch")
@@ -312,32 +257,6 @@ def test_track_says_where_its_time_went(tiny_tracker, reference_frames, referenc
     timing = tiny_tracker.timing
     assert all(part > 0 for part in timing) and timing.network_s > timing.crop_s
     assert sum(timing) <= elapsed
-
-
-def test_template_update_crops_the_template_again_at_confident_boxes(reference_frames, reference_init_box):
-    model = reference_model("t")
-
-    def template_crops(config):
-        tracker = Tracker(model, config=config)
-        tracker.initialize(reference_frames[0], reference_init_box)
-        first = tracker._template_input
-        crops = []
-        for k in range(1, 5):
-            tracker.track(reference_frames[k])
-            crops.append(tracker._template_input)
-        return first, crops, tracker
-
-    first, crops, _ = template_crops(TrackerConfig())
-    assert all(crop is first for crop in crops)                      # the official template throughout
-    first, crops, _ = template_crops(TrackerConfig(template_update_interval=2, template_update_score=1.1))
-    assert all(crop is first for crop in crops)                      # no frame was confident enough
-    first, crops, tracker = template_crops(TrackerConfig(template_update_interval=2, template_update_score=0.0))
-    assert crops[0] is first and crops[1] is not first and crops[2] is crops[1] and crops[3] is not crops[1]
-    expected = sample_target(reference_frames[4], tracker.state, tracker.config.template_factor,
-                             tracker.config.template_size)
-    torch.testing.assert_close(crops[3], tracker.network_input(expected.patch))
-    with pytest.raises(ValueError, match="template_update_interval"):
-        TrackerConfig(template_update_interval=-1)
 
 
 def _textured(height: int, width: int, seed: int) -> np.ndarray:
@@ -391,38 +310,19 @@ def test_appearance_centre_rate_moves_the_box_towards_the_templates_best_match(r
     model = reference_model("t")
     boxes = {}
     for rate, centre_gate in ((0.0, -1.0), (0.5, -1.0), (1.0, -1.0), (1.0, 1.0)):
-        config = TrackerConfig(appearance_weight=3.0, appearance_scale_step=0.03, appearance_centre_rate=rate,
-                               appearance_centre_min_match=centre_gate)
-        boxes[rate, centre_gate] = _second_frame_box(model, config, reference_frames, reference_init_box)
-    crop = sample_target(reference_frames[1], reference_init_box, config.search_factor, config.search_size)
+        stage = AppearanceConfig(weight=3.0, scale_step=0.03, centre_rate=rate, centre_min_match=centre_gate)
+        boxes[rate, centre_gate] = _second_frame_box(model, (stage,), reference_frames, reference_init_box)
+    crop = sample_target(reference_frames[1], reference_init_box, 4.0, 256)
     np.testing.assert_allclose(boxes[1.0, 1.0], boxes[0.0, -1.0])           # no match is that sure
     boxes = {rate: box for (rate, centre_gate), box in boxes.items() if centre_gate == -1.0}
     np.testing.assert_allclose(boxes[1.0][2:], boxes[0.0][2:])            # the same size
     shift = boxes[1.0][:2] - boxes[0.0][:2]
     assert 0.0 < np.abs(shift).max() <= 4.5 / crop.resize_factor          # moved, by at most the reach
     np.testing.assert_allclose(boxes[0.5][:2] - boxes[0.0][:2], 0.5 * shift, atol=1e-6)
-    with pytest.raises(ValueError, match="appearance_centre_rate"):
-        TrackerConfig(appearance_centre_rate=2.0)
-    with pytest.raises(ValueError, match="appearance_centre_min_match"):
-        TrackerConfig(appearance_centre_min_match=1.5)
-
-
-def test_scale_margin_keeps_the_size_unless_a_step_matches_better_by_more_than_it():
-    from dptracker_core.tracker.appearance import AppearancePrior, grey_levels
-
-    image = _textured(256, 256, 3)
-    prior = AppearancePrior(image, (150, 60, 40, 30))
-    zoomed = grey_levels(cv2.resize(image, None, fx=1.1, fy=1.1, interpolation=cv2.INTER_LINEAR))
-    centre, size = (170 * 1.1, 75 * 1.1), (40, 30)
-    stepped, best, _ = prior.best_scale(zoomed, centre, size, (1 / 1.05, 1.0, 1.05))
-    _, unstepped, _ = prior.best_scale(zoomed, centre, size, (1.0,))
-    gain = best - unstepped
-    assert stepped == 1.05 and gain > 0.01
-    assert prior.best_scale(zoomed, centre, size, (1 / 1.05, 1.0, 1.05), margin=0.5 * gain)[:2] == (1.05, best)
-    # A margin above the gain keeps the size; the match reported is still the best of any size.
-    assert prior.best_scale(zoomed, centre, size, (1 / 1.05, 1.0, 1.05), margin=2.0 * gain)[:2] == (1.0, best)
-    with pytest.raises(ValueError, match="appearance_scale_margin"):
-        TrackerConfig(appearance_scale_margin=-0.1)
+    with pytest.raises(ValueError, match="centre_rate must be in"):
+        AppearanceConfig(weight=3.0, scale_step=0.03, centre_rate=2.0)
+    with pytest.raises(ValueError, match="centre_min_match must be in"):
+        AppearanceConfig(weight=3.0, scale_step=0.03, centre_rate=1.0, centre_min_match=1.5)
 
 
 def test_appearance_blur_keeps_the_match_under_sensor_noise():
@@ -440,43 +340,8 @@ def test_appearance_blur_keeps_the_match_under_sensor_noise():
         assert np.unravel_index(int(scores.argmax()), (16, 16)) == (4, 10)
         at_target[name] = float(scores[0, 0, 4, 10])
     assert at_target["smoothed"] > at_target["sharp"] + 0.2
-    with pytest.raises(ValueError, match="appearance_blur"):
-        TrackerConfig(appearance_blur=-1.0)
-
-
-def test_appearance_prior_learns_the_targets_current_look_at_its_rate():
-    from dptracker_core.tracker.appearance import AppearancePrior, grey_levels
-
-    first, later = _textured(256, 256, 3), _textured(256, 256, 4)
-    box = (150, 60, 40, 30)
-    prior = AppearancePrior(first, box)
-    before = prior.template.copy()
-    prior.learn(later, box, 0.25)
-    expected = 0.75 * before + 0.25 * grey_levels(later[60:90, 150:190])
-    np.testing.assert_allclose(prior.template, expected, atol=1e-3)
-    # The target's new look now matches where it is better than the first frame's did.
-    crop = grey_levels(later)
-    learnt = float(prior.cell_scores(crop, (40, 30), 16)[0, 0, 4, 10])
-    assert learnt > float(AppearancePrior(first, box).cell_scores(crop, (40, 30), 16)[0, 0, 4, 10]) + 0.2
-
-
-def test_appearance_learning_rate_blends_the_tracked_box_into_the_template_each_frame():
-    first, later = _textured(360, 480, 7), _textured(360, 480, 8)
-    box = [200.0, 150.0, 48.0, 40.0]
-    model = reference_model("t")
-    templates = {}
-    for rate in (0.0, 0.1):
-        tracker = Tracker(model, config=TrackerConfig(appearance_weight=3.0, appearance_learning_rate=rate))
-        tracker.initialize(first, box)
-        start = tracker._appearance.template.copy()
-        tracker.track(later)
-        templates[rate] = start, tracker._appearance.template
-    assert np.array_equal(*templates[0.0])                      # off: the first frame's, as before
-    start, learnt = templates[0.1]
-    assert learnt.shape == start.shape
-    assert 0.0 < float(np.abs(learnt - start).mean()) < 0.2 * float(np.abs(start - start.mean()).mean())
-    with pytest.raises(ValueError, match="appearance_learning_rate"):
-        TrackerConfig(appearance_learning_rate=1.5)
+    with pytest.raises(ValueError, match="blur must be in"):
+        AppearanceConfig(weight=3.0, blur=-1.0)
 
 
 def test_appearance_weight_chooses_the_peak_where_the_first_frames_target_matches():
@@ -504,37 +369,14 @@ def test_appearance_weight_chooses_the_peak_where_the_first_frames_target_matche
     at_target = official.backend.predict(official._template, search, official._ce_mask, only_target.view(1, 1, 16, 16))
     pred_box = (at_target.box.view(-1, 4).mean(dim=0) * 256 / crop.resize_factor).tolist()
     expected = clip_box(map_box_back(box, pred_box, 256, crop.resize_factor), 360, 480)
-    prior = Tracker(model, config=TrackerConfig(appearance_weight=40.0))
+    prior = Tracker(model, settings=TrackerSettings(stages=(AppearanceConfig(weight=40.0),)))
     prior.initialize(first, box)
     result = prior.track(moved)
     np.testing.assert_allclose(result.box, expected, atol=1e-4)
     assert not np.allclose(official.track(moved).box, expected, atol=1.0)
     assert result.score == pytest.approx(float(hann_scores.max()))   # the official peak's score
-    assert Tracker(model, config=TrackerConfig(appearance_weight=0.0))._appearance is None
-    with pytest.raises(ValueError, match="appearance_weight"):
-        TrackerConfig(appearance_weight=-1.0)
-
-
-def test_appearance_max_score_lets_the_prior_weigh_in_only_after_a_doubtful_frame():
-    first = _textured(360, 480, 7)
-    moved = np.roll(first, (18, 30), axis=(0, 1))
-    box = [200.0, 150.0, 48.0, 40.0]
-    model = reference_model("t")
-    boxes = {}
-    for max_score in (1.0, 1e-3):
-        tracker = Tracker(model, config=TrackerConfig(appearance_weight=40.0, appearance_max_score=max_score))
-        tracker.initialize(first, box)
-        first_box = tracker.track(moved).box            # no frame before it: the prior weighs in
-        plain = Tracker(model)
-        plain.initialize(first, box)
-        plain.state = list(tracker.state)
-        boxes[max_score] = first_box, tracker.track(moved).box, plain.track(moved).box
-    assert boxes[1e-3][0] == boxes[1.0][0]
-    # After a frame scored above 1e-3 the prior is off, and the box is the official tracker's.
-    assert boxes[1e-3][1] == boxes[1e-3][2]
-    assert boxes[1.0][1] != boxes[1.0][2]                # where the prior, always on, chose otherwise
-    with pytest.raises(ValueError, match="appearance_max_score"):
-        TrackerConfig(appearance_max_score=0.0)
+    with pytest.raises(ValueError, match="weight must be in"):
+        AppearanceConfig(weight=-1.0)
 
 
 def test_appearance_scale_step_scales_the_box_to_the_size_the_template_matches():
@@ -548,16 +390,16 @@ def test_appearance_scale_step_scales_the_box_to_the_size_the_template_matches()
     model = reference_model("t")
     sizes = {}
     for step in (0.0, 0.04):
-        tracker = Tracker(model, config=TrackerConfig(appearance_weight=3.0, size_update_rate=0.001,
-                                                      appearance_scale_step=step))
+        stages = (SizeUpdateConfig(rate=0.001), AppearanceConfig(weight=3.0, scale_step=step))
+        tracker = Tracker(model, settings=TrackerSettings(stages=stages))
         tracker.initialize(first, box)
         sizes[step] = [tracker.track(zoomed).box[2] / box[2] for _ in range(3)]
     assert sizes[0.0] == pytest.approx([1.0] * 3, abs=0.01)
     assert sizes[0.04][0] == pytest.approx(1.04, abs=0.01)      # one step up
     assert sizes[0.04][1] == pytest.approx(1.04 ** 2, abs=0.01)  # then the one closest to 1.08
     assert abs(sizes[0.04][2] - 1.08) < 0.05
-    with pytest.raises(ValueError, match="appearance_scale_step"):
-        TrackerConfig(appearance_scale_step=1.0)
+    with pytest.raises(ValueError, match="scale_step must be in"):
+        AppearanceConfig(weight=3.0, scale_step=1.0)
 
 
 def test_appearance_scale_min_match_steps_only_where_the_template_still_matches():
@@ -571,13 +413,156 @@ def test_appearance_scale_min_match_steps_only_where_the_template_still_matches(
     model = reference_model("t")
     sizes = {}
     for min_match in (-1.0, 0.3, 0.9):
-        tracker = Tracker(model, config=TrackerConfig(appearance_weight=3.0, size_update_rate=0.001,
-                                                      appearance_scale_step=0.04,
-                                                      appearance_scale_min_match=min_match))
+        appearance = AppearanceConfig(weight=3.0, scale_step=0.04, scale_min_match=min_match)
+        tracker = Tracker(model, settings=TrackerSettings(stages=(SizeUpdateConfig(rate=0.001), appearance)))
         tracker.initialize(first, box)
         sizes[min_match] = tracker.track(noisy).box[2] / box[2]
     assert sizes[-1.0] == pytest.approx(1.04, abs=0.01)
     assert sizes[0.3] == sizes[-1.0]                         # the match is above 0.3: it steps
     assert sizes[0.9] == pytest.approx(1.0, abs=0.01)       # and below 0.9: the size stays
-    with pytest.raises(ValueError, match="appearance_scale_min_match"):
-        TrackerConfig(appearance_scale_min_match=1.5)
+    with pytest.raises(ValueError, match="scale_min_match must be in"):
+        AppearanceConfig(weight=3.0, scale_step=0.04, scale_min_match=1.5)
+
+
+# The bundled checkpoint's settings as it stores them (flat), and the stages they are.
+BUNDLED_FLAT = {"size_update_rate": 0.1, "appearance_weight": 3.0, "appearance_scale_step": 0.03,
+                "appearance_scale_min_match": 0.5, "max_size_change": 2.0, "appearance_centre_rate": 1.0,
+                "appearance_centre_min_match": 0.7}
+BUNDLED_STAGES = (SizeUpdateConfig(rate=0.1, max_change=2.0),
+                  AppearanceConfig(weight=3.0, scale_step=0.03, scale_min_match=0.5, centre_rate=1.0,
+                                   centre_min_match=0.7))
+# Every option of the core, the confidence state and both stages off its default (with the bound tight
+# enough to act after the appearance scale search).
+EVERY_OPTION = {"aspect_update_rate": 0.5, "appearance_blur": 1.0, "max_size_change": 1.05, "lost_score": 0.3,
+                "found_score": 0.5, "lost_frames": 2}
+
+
+@pytest.mark.parametrize("name,overrides", [("stored", {}), ("every_option", EVERY_OPTION)])
+def test_the_bundled_settings_give_the_boxes_of_the_flat_tracker(name, overrides):
+    """Boxes, scores and states of the bundled model on a synthetic night flight, recorded with the tracker
+    before its stages (one flat TrackerConfig; commit c84cf0a, torch fp32, one thread)."""
+    from dptracker_core.assets import bundled_checkpoint
+    from dptracker_core.synthetic import NightSequence, NightSequenceConfig
+
+    expected = np.loadtxt(pathlib.Path(__file__).with_name("data") / "bundled_settings" / f"night_{name}.txt",
+                          delimiter=",")
+    sequence = NightSequence(NightSequenceConfig(width=320, height=240, num_frames=len(expected), seed=3))
+    settings = stored_tracker_settings(bundled_checkpoint("t"), **overrides)
+    tracker = Tracker.from_checkpoint(bundled_checkpoint("t"), backend="torch", settings=settings)
+    init_box = [float(v) for v in sequence.boxes[0]]
+    tracker.initialize(sequence.frame(0), init_box)
+    rows = [[*init_box, 0.0, TrackState.TRACKING]]
+    for index in range(1, len(expected)):
+        result = tracker.track(sequence.frame(index))
+        rows.append([*result.box, result.score, result.state])
+    rows = np.array(rows, dtype=np.float64)
+    np.testing.assert_allclose(rows[:, :5], expected[:, :5], rtol=0, atol=1e-3)
+    np.testing.assert_array_equal(rows[:, 5], expected[:, 5])
+
+
+class _Recording(Stage):
+    """Changes nothing; notes each call in ``calls``, shared by every stage of a tracker."""
+
+    def __init__(self, name, calls):
+        self.name, self.calls = name, calls
+
+    def start(self, image, box):
+        self.calls.append((self.name, "start", tuple(box)))
+
+    def adjust_window(self, window, search):
+        self.calls.append((self.name, "adjust_window", tuple(search.previous)))
+        return window
+
+    def adjust_box(self, box, search):
+        self.calls.append((self.name, "adjust_box", tuple(search.previous)))
+        return box
+
+    def constrain_box(self, box, search):
+        self.calls.append((self.name, "constrain_box", tuple(search.previous)))
+        return box
+
+
+@dataclasses.dataclass(frozen=True)
+class _RecordingConfig:
+    name: str
+    calls: list = dataclasses.field(compare=False)
+
+    def new_stage(self):
+        return _Recording(self.name, self.calls)
+
+
+def test_track_calls_each_stage_once_per_hook_in_order(reference_frames, reference_init_box):
+    model, calls = reference_model("t"), []
+    stages = (_RecordingConfig("first", calls), _RecordingConfig("second", calls))
+    tracker = Tracker(model, settings=TrackerSettings(stages=stages))
+    staged = run_sequence(tracker, reference_frames[:4], reference_init_box)
+    np.testing.assert_array_equal(staged, run_sequence(Tracker(model), reference_frames[:4], reference_init_box))
+    start = tuple(reference_init_box)
+    assert calls[:2] == [("first", "start", start), ("second", "start", start)]
+    hooks = ("adjust_window", "adjust_box", "constrain_box")
+    for frame, previous in enumerate(staged[:-1]):
+        expected = [(name, hook, tuple(previous)) for hook in hooks for name in ("first", "second")]
+        assert calls[2 + 6 * frame:8 + 6 * frame] == expected
+    assert len(calls) == 2 + 6 * (len(staged) - 1)
+
+
+@pytest.mark.parametrize("make,reason", [
+    (lambda: SizeUpdateConfig(), "changes nothing: leave the stage out"),
+    (lambda: SizeUpdateConfig(rate=1.0, aspect_rate=1.0, max_change=None), "changes nothing"),
+    (lambda: AppearanceConfig(weight=0.0), "leave the stage out"),
+    (lambda: AppearanceConfig(weight=3.0, scale_min_match=0.5), "need scale_step > 0"),
+    (lambda: AppearanceConfig(weight=3.0, centre_rate=1.0), "need scale_step > 0"),
+    (lambda: AppearanceConfig(weight=3.0, scale_step=0.03, centre_min_match=0.7), "needs centre_rate > 0"),
+])
+def test_stage_settings_that_would_change_nothing_are_refused(make, reason):
+    with pytest.raises(ValueError, match=reason.replace("(", r"\(")):
+        make()
+
+
+def test_the_shipped_checkpoints_flat_settings_load_as_the_stages():
+    from dptracker_core.assets import bundled_checkpoint
+    from dptracker_core.model import read_checkpoint
+
+    assert read_checkpoint(bundled_checkpoint("t"))["tracker"] == BUNDLED_FLAT
+    bundled = TrackerSettings(stages=BUNDLED_STAGES)
+    assert stored_tracker_settings(bundled_checkpoint("t")) == bundled
+    assert tracker_settings_from_flat(BUNDLED_FLAT) == bundled
+    # The evaluation's size study: the network's size every frame, the bound kept.
+    assert tracker_settings_from_flat({**BUNDLED_FLAT, "size_update_rate": 1.0}).stages == (
+        SizeUpdateConfig(max_change=2.0), BUNDLED_STAGES[1])
+    assert tracker_settings_from_flat({"search_factor": 5.0, "lost_frames": 7}) == TrackerSettings(
+        TrackerConfig(search_factor=5.0), ConfidenceConfig(lost_frames=7))
+
+
+REMOVED_OFF = {"recovery": False, "recovery_factor": 2.0, "scale_penalty": 0.0, "size_rate_by_score": False,
+               "window_power": 1.0, "template_update_interval": 0, "template_update_score": 0.5,
+               "appearance_learning_rate": 0.0, "appearance_scale_margin": 0.0, "appearance_max_score": 1.0}
+REMOVED_ON = {"recovery": True, "recovery_factor": 1.5, "scale_penalty": 0.5, "size_rate_by_score": True,
+              "window_power": 2.0, "template_update_interval": 5, "template_update_score": 0.6,
+              "appearance_learning_rate": 0.02, "appearance_scale_margin": 0.01, "appearance_max_score": 0.5}
+
+
+def test_removed_options_load_only_where_they_change_nothing():
+    assert set(REMOVED_OFF) == set(REMOVED_ON) == set(REMOVED_OPTIONS)
+    bundled = tracker_settings_from_flat(BUNDLED_FLAT)
+    assert tracker_settings_from_flat({**BUNDLED_FLAT, **REMOVED_OFF}) == bundled
+    # Without their switch on, the flat config ignored them.
+    assert tracker_settings_from_flat({"recovery_factor": 1.5, "template_update_score": 0.9,
+                                       "appearance_max_score": 0.5}) == TrackerSettings()
+    with_switches = {**BUNDLED_FLAT, "recovery": True, "template_update_interval": 5}
+    for name, value in REMOVED_ON.items():
+        with pytest.raises(ValueError, match=f"removed options set where .*{name}={value!r}"):
+            tracker_settings_from_flat({**with_switches, name: value})
+    with pytest.raises(ValueError, match=r"would change the boxes: recovery=True, window_power=2.0 \(they were"):
+        tracker_settings_from_flat({"recovery": True, "window_power": 2.0})
+    with pytest.raises(ValueError, match="unknown tracker settings size_rate"):
+        tracker_settings_from_flat({"size_rate": 0.5})
+
+
+def test_flat_stage_options_that_changed_nothing_are_left_out():
+    assert tracker_settings_from_flat({"appearance_scale_step": 0.03, "appearance_blur": 1.0}) == TrackerSettings()
+    assert tracker_settings_from_flat({"appearance_weight": 3.0, "appearance_centre_rate": 1.0,
+                                       "appearance_scale_min_match": 0.5}).stages == (AppearanceConfig(weight=3.0),)
+    assert tracker_settings_from_flat({"size_update_rate": 1.0, "max_size_change": 0.0}) == TrackerSettings()
+    with pytest.raises(ValueError, match="Appearance weight must be in"):
+        tracker_settings_from_flat({"appearance_weight": -1.0})

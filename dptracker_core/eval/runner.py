@@ -34,15 +34,15 @@ class CheckpointTrackerFactory:
     backend: str = "auto"
     device: str = "cpu"
     precision: str = "auto"
-    tracker_settings: tuple[tuple[str, object], ...] = ()   # TrackerConfig fields over the stored ones
+    tracker_settings: tuple[tuple[str, object], ...] = ()   # flat tracker settings over the stored ones
 
     def __call__(self):
-        from dptracker_core.tracker import Tracker, stored_tracker_config
+        from dptracker_core.tracker import Tracker, stored_tracker_settings
 
         # Without overrides from_checkpoint applies the stored settings itself: no second read of the file.
-        config = stored_tracker_config(self.checkpoint, **dict(self.tracker_settings)) if self.tracker_settings else None
+        settings = stored_tracker_settings(self.checkpoint, **dict(self.tracker_settings)) if self.tracker_settings else None
         return Tracker.from_checkpoint(self.checkpoint, variant=self.variant, backend=self.backend,
-                                       device=self.device, precision=self.precision, config=config)
+                                       device=self.device, precision=self.precision, settings=settings)
 
 
 def track_sequence(tracker, sequence):

@@ -6,7 +6,7 @@ small. A network that measures its target returns the target's size whatever ``s
 repeats the crop's prior (the target fills a fixed share of the crop) returns ``s`` times it. The
 *size follow* is the slope of the median log size ratio (box over ground truth) against ``log s``:
 0 measures, 1 repeats. Above 0, a size error corrects itself only by that share each frame, and
-in closed loop (with ``TrackerConfig.size_update_rate`` damping) it mostly stays.
+in closed loop (with ``SizeUpdateConfig.rate`` damping) it mostly stays.
 
 Study the network with ``size_update_rate`` 1, or the slope includes the damping.
 """

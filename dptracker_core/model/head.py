@@ -44,15 +44,11 @@ def box_at_peak(score_map: torch.Tensor, size_map: torch.Tensor, offset_map: tor
                       (index_y.to(offset.dtype) + offset[:, 1:]) / feat_size, size], dim=1)
 
 
-def hann_window(size: int, power: float = 1.0) -> torch.Tensor:
+def hann_window(size: int) -> torch.Tensor:
     """The official tracker's centred 2-D cosine window on the score map, (1, 1, size, size):
-    w[k] = 0.5*(1 - cos(2*pi*k/(size+1))), k = 1..size, raised to ``power``: 1 is the official
-    window, above 1 a peak far from the crop's centre counts for less, below 1 for more (0: flat)."""
-    if power < 0.0:
-        raise ValueError(f"window power must be >= 0, got {power}")
+    w[k] = 0.5*(1 - cos(2*pi*k/(size+1))), k = 1..size."""
     taps = 0.5 * (1 - torch.cos((2 * math.pi / (size + 1)) * torch.arange(1, size + 1).float()))
-    window = taps.reshape(1, 1, -1, 1) * taps.reshape(1, 1, 1, -1)
-    return window if power == 1.0 else window ** power
+    return taps.reshape(1, 1, -1, 1) * taps.reshape(1, 1, 1, -1)
 
 
 class HeadPeak(NamedTuple):

@@ -2,12 +2,11 @@
 
 The network's centre scores are weak on targets that differ from their surroundings only in texture
 (a patch of a photograph moving with the camera), where a correlation tracker such as CSRT holds on.
-``AppearancePrior`` keeps the first frame's target in grey levels (optionally blended, frame by frame,
-with the target's current look) and, each frame, matches it (OpenCV's normalised cross-correlation)
-against the search crop at the crop's scale of the tracked box; the best match within each score-map
-cell multiplies the window that picks the peak. The network still gives the box: the prior only helps
-choose the cell it is read at. ``best_scale`` uses the same template for an optional scale search at
-the chosen box.
+``AppearancePrior`` keeps the first frame's target in grey levels and, each frame, matches it
+(OpenCV's normalised cross-correlation) against the search crop at the crop's scale of the tracked box;
+the best match within each score-map cell multiplies the window that picks the peak. The network still
+gives the box: the prior only helps choose the cell it is read at. ``best_scale`` uses the same
+template for an optional scale search at the chosen box (``stages.Appearance`` runs both).
 """
 from __future__ import annotations
 
@@ -52,8 +51,7 @@ def _resized(template: np.ndarray, size: tuple[float, float], limit: int) -> np.
 
 
 class AppearancePrior:
-    """The target's look (its first frame's, unless ``learn`` blends in later ones), matched against
-    each search crop."""
+    """The target's look in its first frame, matched against each search crop."""
 
     def __init__(self, image: np.ndarray, box: Sequence[float], blur: float = 0.0):
         self.template = _box_grey_levels(image, box)
@@ -71,13 +69,6 @@ class AppearancePrior:
 
     def _template_at(self, size: tuple[float, float], limit: int) -> np.ndarray:
         return self._smoothed(_resized(self.template, size, limit))
-
-    def learn(self, image: np.ndarray, box: Sequence[float], rate: float) -> None:
-        """Blend the target as it looks now (``box`` on ``image``) into the template, at ``rate``: a
-        correlation filter's learning rate, so that a look that changes slowly stays matched."""
-        height, width = self.template.shape
-        current = cv2.resize(_box_grey_levels(image, box), (width, height), interpolation=cv2.INTER_AREA)
-        self.template = cv2.addWeighted(self.template, 1.0 - rate, current, rate, 0.0)
 
     def cell_scores(self, crop: np.ndarray, box_size: tuple[float, float], grid: int) -> torch.Tensor:
         """(1, 1, grid, grid): for each cell of the score map of ``crop`` (a search crop's
@@ -99,15 +90,13 @@ class AppearancePrior:
         return torch.from_numpy(np.clip(best, -1.0, 1.0)).view(1, 1, grid, grid)
 
     def best_scale(self, crop: np.ndarray, centre: tuple[float, float], box_size: tuple[float, float],
-                   scales: tuple[float, ...], reach: int = 4,
-                   margin: float = 0.0) -> tuple[float, float, tuple[float, float]]:
+                   scales: tuple[float, ...], reach: int = 4) -> tuple[float, float, tuple[float, float]]:
         """Of ``scales``, the one at which the template, resized to ``box_size`` times it (crop pixels),
-        matches ``crop`` (a search crop's ``crop_levels``) best within ``reach`` pixels of ``centre``,
-        a scale other than 1 only where it matches by more than ``margin`` better; the best match
-        of any scale; and where, at the chosen scale, the template's centre matched best.
-        (1, -1, ``centre``) when none can be matched."""
+        matches ``crop`` (a search crop's ``crop_levels``) best within ``reach`` pixels of ``centre``
+        (the first of equal ones); that match; and where, at that scale, the template's centre matched
+        best. (1, -1, ``centre``) when none can be matched."""
         side = crop.shape[0]
-        best_match, best_score, best_scale, best_centre = -1.0, -np.inf, 1.0, centre
+        best_match, best_scale, best_centre = -np.inf, 1.0, centre
         for scale in scales:
             template = self._template_at((box_size[0] * scale, box_size[1] * scale), side)
             th, tw = template.shape
@@ -119,9 +108,7 @@ class AppearancePrior:
             correlation = _correlation(region, template)
             row, column = np.unravel_index(int(correlation.argmax()), correlation.shape)
             match = float(correlation[row, column])
-            best_match = max(best_match, match)
-            score = match if scale == 1.0 else match - margin
-            if score > best_score:
-                best_score, best_scale = score, scale
+            if match > best_match:
+                best_match, best_scale = match, scale
                 best_centre = (centre[0] + x1 + column - left, centre[1] + y1 + row - top)
-        return best_scale, best_match, best_centre
+        return best_scale, max(best_match, -1.0), best_centre

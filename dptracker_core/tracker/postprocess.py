@@ -1,5 +1,6 @@
-"""The official tracker's post-processing: box mapping and clipping. (The Hann window on the score
-map, ``hann_window``, is applied where the peak is read: ``model.head``, re-exported here.)
+"""The official tracker's post-processing: box mapping and clipping, and the box arithmetic of
+``stages.SizeUpdate``. (The Hann window on the score map, ``hann_window``, is applied where the peak is
+read: ``model.head``, re-exported here.)
 
 Each function reproduces ``lib/test/tracker/dptrack_{b,t}.py`` and
 ``lib/utils/box_ops.py`` of the official code, quirks included:
@@ -15,7 +16,7 @@ from collections.abc import Sequence
 
 from ..model.head import hann_window
 
-__all__ = ["clip_box", "damp_size", "hann_window", "map_box_back", "size_change_penalty"]
+__all__ = ["clip_box", "damp_size", "hann_window", "map_box_back"]
 
 
 def map_box_back(previous: Sequence[float], pred_box: Sequence[float], search_size: int,
@@ -70,17 +71,3 @@ def bound_size(initial: Sequence[float], box: Sequence[float], factor: float) ->
     height = min(max(box[3], initial[3] / factor), initial[3] * factor)
     return resize_about_centre(box, width, height)
 
-
-def _padded_scale(width: float, height: float) -> float:
-    pad = 0.5 * (width + height)
-    return math.sqrt((width + pad) * (height + pad))
-
-
-def size_change_penalty(previous: Sequence[float], box: Sequence[float], k: float) -> float:
-    """SiamRPN's penalty on a change of shape, in (0, 1]: ``exp(-k (max(r, 1/r) max(s, 1/s) - 1))``
-    with ``s`` the change of the context-padded scale and ``r`` of the aspect ratio, from
-    ``previous`` to ``box`` (1 for no change, or for ``k`` 0)."""
-    scale = _padded_scale(box[2], box[3]) / _padded_scale(previous[2], previous[3])
-    ratio = (box[2] / box[3]) / (previous[2] / previous[3])
-    change = max(scale, 1.0 / scale) * max(ratio, 1.0 / ratio)
-    return math.exp(-k * (change - 1.0))

@@ -655,7 +655,8 @@ def export_inference_weights(checkpoint: str | os.PathLike | list, output: str |
                              dtype: torch.dtype = torch.float16, tracker: dict | None = None) -> dict:
     """A training checkpoint -> an inference file: {'net': state dict without the MINE network, in
     `dtype`}, loadable with load_checkpoint(build_model(variant, mine=False), output). ``tracker``:
-    TrackerConfig fields the weights were validated with, stored for ``Tracker.from_checkpoint``.
+    the flat tracker settings the weights were validated with (``tracker.tracker_settings_from_flat``),
+    stored for ``Tracker.from_checkpoint``.
     A list of checkpoints (say the last epochs of one run) gives their averaged weights, stochastic
     weight averaging's equal-weight mean; the metadata is the last one's, with ``averaged_from``."""
     checkpoints = [checkpoint] if isinstance(checkpoint, (str, os.PathLike)) else list(checkpoint)
