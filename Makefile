@@ -5,7 +5,7 @@
 #                then pytest inside a private network namespace
 #   make demo    setup, then the night-flight demo through ROS 2 (VIDEO=clip BOX=x,y,w,h for your own)
 #                CONSOLE=1 also starts the web console on 127.0.0.1:$(CONSOLE_PORT) and prints its URL;
-#                FOLLOW=1 flies the closed-loop demo: a camera that turns as examples/follow_target.py commands
+#                FOLLOW=1 flies the closed-loop demo: a camera that turns as dptracker-follow-target commands
 # PYTEST_ARGS is passed to pytest, e.g.  make test PYTEST_ARGS="-k dds -x"; TEST_WORKERS=N parallel
 # pytest-xdist workers (default 2; a file's tests stay on one worker, each worker on its own DDS domain;
 # files with slow tests are handed out first: test/conftest.py)

@@ -29,11 +29,13 @@ def _data_files():
 # Only list modules that exist.
 CONSOLE_SCRIPTS = [
     'dptracker-eval = dptracker_core.eval.cli:main',
+    'dptracker-eval-bundled = dptracker_core.eval.bundled:main',
     'dptracker-node = dptracker_ros.node:main',
     'tracker_node = dptracker_ros.node:main',
     'dptracker-play = dptracker_ros.play:main',
     'dptracker-bag-report = dptracker_ros.bag_report:main',
-    'dptracker-demo = dptracker_ros.demo:main',
+    'dptracker-demo = dptracker_ros.demo.main:main',
+    'dptracker-follow-target = dptracker_ros.demo.follow_controller:main',
     'dptracker-console = dptracker_ros.console.main:main',
     'dptracker-bench = dptracker_core.benchmark:main',
     'dptracker-export = dptracker_core.export.cli:main',

@@ -26,7 +26,7 @@ from queue import Empty
 
 import numpy as np
 
-from .environment import spawned_child_ended
+from .environment import cpu_description, spawned_child_ended
 
 # "auto:auto" is the default path (tracker.paths): what Tracker.from_checkpoint and the node use.
 DEFAULT_CONFIGS = ("t:auto:auto", "t:torch:fp32", "t:torch:bf16", "t:onnxruntime:fp32", "t:openvino:fp32",
@@ -336,19 +336,6 @@ def format_row(r: BenchResult) -> str:
             f"{optional(r.max_box_deviation_px, 11, '.3f')}{optional(r.forward_max_error, 9, '.2e')}")
 
 
-def cpu_description() -> str:
-    """lscpu's model name and whether the CPU has AMX, AVX-512, AVX-512 VNNI and BF16 (speed depends on them)."""
-    from .tracker.paths import cpu_flags
-
-    model = next((line.split(":", 1)[1].strip() for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines()
-                  if line.startswith("model name")), "unknown CPU")
-    flags = cpu_flags()
-    def has(flag):
-        return "yes" if flag in flags else "no"
-    return (f"{model}, AMX {has('amx_bf16')}, AVX512F {has('avx512f')}, AVX512-VNNI {has('avx512_vnni')}, "
-            f"AVX512-BF16 {has('avx512_bf16')}")
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--configs", nargs="+", default=None,
@@ -364,11 +351,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     import torch
 
+    from .tracker.paths import cpu_flags
+
     configs = list(args.configs or DEFAULT_CONFIGS)
     if args.configs is None and torch.cuda.is_available():
         configs += ["t:torch:fp32@cuda", "b:torch:fp32@cuda"]
     checkpoints = {k: v for k, v in (("t", args.checkpoint_t), ("b", args.checkpoint_b)) if v}
-    cpu = cpu_description()
+    cpu = cpu_description(cpu_flags())
     print(f"{args.frames} frames of 640x480, threads {args.threads}, {cpu}\n{HEADER}", flush=True)
     results, rates = run(configs, args.frames, args.seed, args.threads, checkpoints)
     print("\nwith ratios to CSRT and deviations from fp32:\n" + HEADER)

@@ -71,3 +71,15 @@ def spawned_child_ended(what: str, exitcode: int | None) -> RuntimeError:
         f"{what} ended{f' (exit code {exitcode})' if exitcode is not None else ''} before it reported. A spawned child starts by importing the "
         "caller's main script again: a script that calls this needs its top-level code under "
         "`if __name__ == \"__main__\":`, and cannot be read from standard input; otherwise its error is above")
+
+
+def cpu_description(flags: set[str]) -> str:
+    """lscpu's model name and whether ``flags`` (``tracker.paths.cpu_flags()``) have AMX, AVX-512, AVX-512
+    VNNI and BF16 (speed depends on them)."""
+    model = next((line.split(":", 1)[1].strip() for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines()
+                  if line.startswith("model name")), "unknown CPU")
+
+    def has(flag):
+        return "yes" if flag in flags else "no"
+    return (f"{model}, AMX {has('amx_bf16')}, AVX512F {has('avx512f')}, AVX512-VNNI {has('avx512_vnni')}, "
+            f"AVX512-BF16 {has('avx512_bf16')}")

@@ -112,8 +112,7 @@ def tuned_checkpoint(tmp_path_factory):
 def reference_frames():
     """The frames of the official code's reference sequence, RGB."""
     from dptracker_core.images import read_rgb
-
-    from reference_data import reference_path
+    from dptracker_core.model.reference import reference_path
 
     return [read_rgb(path) for path in sorted(reference_path('seq').glob('*.png'))]
 
@@ -122,6 +121,6 @@ def reference_frames():
 def reference_init_box():
     import numpy as np
 
-    from reference_data import reference_path
+    from dptracker_core.model.reference import reference_path
 
     return list(np.loadtxt(reference_path('seq', 'init.txt'), delimiter=',', dtype=np.float64))

@@ -3,6 +3,7 @@
 colcon does not look for packages inside a package folder, so the nested
 dptracker_interfaces is given as a base path of its own.
 """
+import ast
 import os
 import signal
 import subprocess
@@ -54,6 +55,11 @@ def test_colcon_build_both_packages(tmp_path, venv_prefix):
     assert (ros / 'share' / 'dptracker_ros' / 'config' / 'fastdds_profile.xml').is_file()
     assert list(ros.glob('lib/python3*/site-packages/dptracker_ros/__init__.py'))
     assert list(ros.glob('lib/python3*/site-packages/dptracker_core/__init__.py'))
+    # Every executable of setup.py (the demos' too) where `ros2 run dptracker_ros NAME` looks for it.
+    scripts = console_scripts()
+    assert {'dptracker-demo', 'dptracker-follow-target', 'dptracker-eval-bundled'} <= set(scripts)
+    missing = [name for name in scripts if not os.access(ros / 'lib' / 'dptracker_ros' / name, os.X_OK)]
+    assert not missing, f'not in lib/dptracker_ros: {missing}'
 
     # The built workspace is usable: source it and import from install/, not the venv.
     probe = ('import dptracker_interfaces.msg as m, dptracker_ros, dptracker_core; '
@@ -95,6 +101,14 @@ def test_colcon_build_both_packages(tmp_path, venv_prefix):
     assert returncode == 0, node.output()
     loaded = next(line for line in node.output().splitlines() if 'loaded ' in line)
     assert str(ros) in loaded, loaded   # the model of the install, loaded by the installed code
+
+
+def console_scripts() -> list[str]:
+    """The executable names of setup.py's CONSOLE_SCRIPTS."""
+    tree = ast.parse((REPO_ROOT / 'setup.py').read_text())
+    entries = next(ast.literal_eval(node.value) for node in tree.body if isinstance(node, ast.Assign)
+                   and getattr(node.targets[0], 'id', None) == 'CONSOLE_SCRIPTS')
+    return [entry.split('=')[0].strip() for entry in entries]
 
 
 class _InstalledNode:

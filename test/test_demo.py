@@ -7,9 +7,10 @@ import pytest
 
 from dptracker_core.box_files import read_boxes
 from dptracker_core.geometry import cle
-from dptracker_core.tracker import Tracker, TrackerConfig
+from dptracker_core.tracker import Tracker, TrackerSettings
 from dptracker_ros.bag_report import read_bag
-from dptracker_ros.demo import Monitor, read_clip
+from dptracker_ros.demo.common import Monitor
+from dptracker_ros.demo.flight import read_clip
 
 from node_harness import noise_lines, run_process_group
 
@@ -46,7 +47,7 @@ def test_demo_matches_the_tracker_run_directly(venv_python, tuned_checkpoint, tm
     frames = read_clip(out / "clip")
     truth = read_boxes(out / "clip" / "groundtruth.txt")
     tracker = Tracker.from_checkpoint(checkpoint, backend="torch")
-    assert tracker.config != TrackerConfig()
+    assert tracker.settings != TrackerSettings()
     tracker.initialize(frames[0], truth[0])
     direct = np.array([tracker.track(frames[index]).box for index, _ in tracked])
     np.testing.assert_allclose(np.array([box for _, box in tracked]), direct, rtol=0, atol=1e-3)

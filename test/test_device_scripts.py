@@ -17,7 +17,7 @@ import pytest
 import torch
 
 from dptracker_core.model import build_model, load_checkpoint
-from dptracker_core.tracker import Tracker, stored_tracker_config
+from dptracker_core.tracker import Tracker, stored_tracker_settings
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "tools" / "device"))
@@ -27,7 +27,7 @@ import resume_state
 
 # What the target machine has besides the standard library, by import name.
 AVAILABLE = ("torch", "numpy", "cv2", "yaml", "tqdm", "matplotlib", "timm")
-PROJECT = ("dptracker_core", "reference_data", "resume_state", "bench_gpu", "train_gpu", "prepare_images")
+PROJECT = ("dptracker_core", "resume_state", "bench_gpu", "train_gpu", "prepare_images")
 # B runs the same code (its 95 M filled weights alone take seconds to make): T only, to stay quick.
 BENCH_CONFIGS = ("t:eager:fp32", "t:eager:fp16", "t:cudagraph:fp32", "t:compile-ro:fp32")
 
@@ -243,7 +243,7 @@ def test_train_dry_run_resumes_and_leaves_an_inference_file(tmp_path, images):
     weights.write_bytes(b"".join((second / p).read_bytes() for p in manifest["inference_parts"]))
     load_checkpoint(build_model("t", mine=False), weights)   # strict: every key, no MINE network
     tracker = Tracker.from_checkpoint(weights, backend="torch", precision="fp32")
-    assert tracker.config == stored_tracker_config(REPO / "dptracker_core/assets/dptracker_t_bundled.pth")
+    assert tracker.settings == stored_tracker_settings(REPO / "dptracker_core/assets/dptracker_t_bundled.pth")
     frame = np.full((160, 192, 3), 90, np.uint8)
     frame[60:100, 80:120] = 200
     tracker.initialize(frame, (80, 60, 40, 40))

@@ -8,10 +8,9 @@ import time
 import psutil
 import pytest
 
+from dptracker_core.model.reference import reference_model
 from dptracker_core.tracker import Tracker
 from dptracker_core.tracker.registry import exported_graphs
-
-from reference_data import reference_model
 
 pytestmark = pytest.mark.slow   # each first use exports T's graphs (about 25 s on one AVX2 core)
 

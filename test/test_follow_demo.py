@@ -1,5 +1,5 @@
 """The follow demo: the generator's camera on a pan/tilt head, and dptracker-demo --follow over DDS (the bundled
-model tracks, examples/follow_target.py turns the camera, and the target stays near the image centre where
+model tracks, dptracker-follow-target turns the camera, and the target stays near the image centre where
 the still camera lets it drift away)."""
 import json
 import math
@@ -12,7 +12,7 @@ from rosbags.rosbag2 import Reader
 
 from dptracker_core.assets import bundled_checkpoint
 from dptracker_core.synthetic import NightSequenceConfig, generate_sequence
-from dptracker_core.tracker.tracker import stored_tracker_config
+from dptracker_core.tracker.tracker import stored_tracker_settings
 
 from node_harness import noise_lines, run_process_group
 
@@ -78,7 +78,7 @@ def test_the_closed_loop_flight_is_one_the_model_never_loses(capsys):
     # load and numerics, not on the loop. Replayed frame by frame (tools/replay_follow.py) with the command
     # on time, a frame late, and two late with every third frame dropped, FLIGHT_SEED's peak score stays
     # above the tracker's LOST threshold on every frame; with new weights, pick a seed that passes.
-    lost_score = stored_tracker_config(bundled_checkpoint("t")).lost_score
+    lost_score = stored_tracker_settings(bundled_checkpoint("t")).confidence.lost_score
     assert replay_follow.main([str(FLIGHT_SEED), "--frames", "60", "--rate", "5"]) == 0
     runs = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert [(r["late_frames"], r["drop_every"]) for r in runs] == list(replay_follow.TIMINGS)

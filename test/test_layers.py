@@ -10,14 +10,16 @@ import pytest
 CORE = Path(__file__).resolve().parent.parent / "dptracker_core"
 
 # Bottom first. A part may import the parts of lower layers only; parts of one layer are siblings that
-# do not import each other (evaluation and training data are independent).
+# do not import each other. Evaluation films its held-out sets with the training data's scene generator
+# (eval.bundled), under sources and seeds that training never draws.
 LAYERS = [
     {"environment", "geometry", "box_files", "images", "crop", "assets"},
     {"synthetic", "baselines"},
     {"model"},
     {"export"},      # graphs of the model; the tracker's ONNX/OpenVINO backends run them
     {"tracker"},
-    {"eval", "data"},
+    {"data"},
+    {"eval"},
     {"train"},
     {"benchmark"},
 ]
@@ -125,7 +127,7 @@ def test_the_console_loads_no_tracker():
 
 
 def test_the_demo_does_not_import_the_training_data_package():
-    modules = modules_after_import("import dptracker_ros.demo")
+    modules = modules_after_import("import dptracker_ros.demo.main")
     assert "dptracker_core.synthetic" in modules
     assert not {m for m in modules if m.startswith(("dptracker_core.data", "dptracker_core.train"))}
 

@@ -20,8 +20,9 @@ from dptracker_core.model import (
     parameter_counts,
 )
 from dptracker_core.model.deform_conv import deform_conv2d
+from dptracker_core.model.reference import filled_state_dict, forward_reference, manifest
 
-from reference_data import filled_state_dict, forward_reference, manifest, write_official_checkpoint
+from reference_data import write_official_checkpoint
 
 TOLERANCES = {"score_map": 5e-6, "size_map": 5e-6, "offset_map": 2e-5, "pred_boxes": 1e-5, "backbone_feat": 5e-5}
 PROMPT_KEY_PARTS = ("illumination_prompter", "view_prompter", "viewblock", "illublock")
@@ -142,10 +143,10 @@ def test_bundled_checkpoint_loads_into_build_model_t():
 def test_rebuild_script_stores_the_bundled_models_tracker_settings():
     """tools/train_bundled_model.sh's last export writes the settings the shipped file carries."""
     from dptracker_core.assets import bundled_checkpoint
-    from dptracker_core.tracker import TrackerConfig, stored_tracker_config
+    from dptracker_core.tracker import stored_tracker_settings, tracker_settings_from_flat
     script = (pathlib.Path(__file__).resolve().parent.parent / "tools" / "train_bundled_model.sh").read_text()
     exported = ast.literal_eval(re.findall(r'"(\{[^"]*\})"', script.split("dptracker_core/assets/dptracker_t_bundled.pth")[-1])[0])
-    assert TrackerConfig(**exported) == stored_tracker_config(bundled_checkpoint("t"))
+    assert tracker_settings_from_flat(exported) == stored_tracker_settings(bundled_checkpoint("t"))
 
 
 def test_parameter_counts_match_official(variant):

@@ -9,12 +9,11 @@ import torch
 from dptracker_core.export.calibration import calibration_pairs
 from dptracker_core.export.segments import export_segments_onnx, export_segments_openvino, segment_precision
 from dptracker_core.model import build_model
+from dptracker_core.model.reference import reference_model, run_sequence
 from dptracker_core.tracker import Tracker
 from dptracker_core.tracker.backends import OpenVinoSegmentedBackend
 from dptracker_core.tracker.paths import cpu_flags, has_native_bf16
 from dptracker_core.tracker.registry import create_backend, graph_kind
-
-from reference_data import reference_model, run_sequence
 
 
 @pytest.fixture(scope="module")

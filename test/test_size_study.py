@@ -5,10 +5,8 @@ import pytest
 
 from dptracker_core.eval.datasets import Sequence
 from dptracker_core.eval.size_study import size_follow, size_study_table, study_sizes
+from dptracker_core.model.reference import reference_model, reference_path
 from dptracker_core.tracker import Tracker
-from dptracker_core.tracker.tracker import TrackerConfig
-
-from reference_data import reference_model, reference_path
 
 
 class PriorTracker:
@@ -58,7 +56,7 @@ def test_a_real_tracker_is_studied_frame_by_frame():
     truth = np.loadtxt(reference_path("seq", "init.txt"), delimiter=",", dtype=np.float64)
     # The reference sequence has only its first box: the study scales that one, held for every frame.
     sequence = Sequence("reference", frames, np.tile(truth, (len(frames), 1)))
-    rows = study_sizes(Tracker(reference_model("t"), config=TrackerConfig()), [sequence])
+    rows = study_sizes(Tracker(reference_model("t")), [sequence])
     assert [row.factor for row in rows] == [0.7, 1.0, 1.4]
     assert all(row.frames == len(range(1, len(frames), 3)) for row in rows)
     assert all(np.isfinite([row.log_size_ratio, row.centre_error]).all() for row in rows)

@@ -6,12 +6,12 @@
 For each seed, the flight of ``dptracker-demo --follow --seed SEED`` is rendered through the head's pan
 and tilt. The tracker (torch fp32, the checkpoint's stored settings) tracks each view, the node's
 target direction (``camera_geometry``, from the flight's CameraInfo) goes through
-examples/follow_target.py's rate law, and the head turns by the newest command times the frame
-interval, as in ``dptracker_ros.follow`` (a command older than its COMMAND_TIMEOUT_S counts as zero).
-Three timings: the command answers the previous frame; one frame later; two frames later with every
-third frame dropped (a loaded machine). One JSON line per seed and timing: the share of frames
-centred (within its WITHIN_WIDTHS) closed and open loop, the largest distance (image widths),
-LOST frames, the lowest peak score, the largest |pan| and |tilt| (rad).
+``dptracker_ros.demo.follow_controller``'s rate law, and the head turns by the newest command times
+the frame interval, as in ``dptracker_ros.demo.follow`` (a command older than its COMMAND_TIMEOUT_S
+counts as zero). Three timings: the command answers the previous frame; one frame later; two frames
+later with every third frame dropped (a loaded machine). One JSON line per seed and timing: the share
+of frames centred (within its WITHIN_WIDTHS) closed and open loop, the largest distance (image
+widths), LOST frames, the lowest peak score, the largest |pan| and |tilt| (rad).
 
 test/test_follow_demo.py flies a seed that is never LOST in any timing, so that the test measures
 the loop rather than the model's margin on a hard flight; rerun this when the bundled weights change.
@@ -19,7 +19,6 @@ the loop rather than the model's margin on a hard flight; rerun this when the bu
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import sys
 from pathlib import Path
@@ -30,20 +29,13 @@ from std_msgs.msg import Header
 from dptracker_core.assets import bundled_checkpoint
 from dptracker_core.synthetic import NightSequence
 from dptracker_core.tracker.tracker import Tracker, TrackState
-from dptracker_ros import follow
 from dptracker_ros.camera_geometry import bearing, box_centre, calibration_from_camera_info, direction
+from dptracker_ros.demo import follow, follow_controller
 
 TIMINGS = ((0, 0), (1, 0), (2, 3))   # (frames the command comes late, drop every n-th frame; 0: none)
 
 
-def load_controller():
-    spec = importlib.util.spec_from_file_location("follow_target", follow.CONTROLLER)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def replay(sequence: NightSequence, tracker: Tracker, controller, rate: float, late: int, drop_every: int) -> dict:
+def replay(sequence: NightSequence, tracker: Tracker, rate: float, late: int, drop_every: int) -> dict:
     width, height = sequence.config.width, sequence.config.height
     calibration = calibration_from_camera_info(follow.camera_info(sequence, Header()))
     period, stale_after = 1.0 / rate, follow.COMMAND_TIMEOUT_S * rate
@@ -73,7 +65,8 @@ def replay(sequence: NightSequence, tracker: Tracker, controller, rate: float, l
             lost += 1
             continue
         azimuth, elevation = bearing(*direction(calibration, *box_centre(result.box)))
-        commands[index] = controller.rate_command(azimuth, elevation, controller.GAIN, controller.MAX_RATE)
+        commands[index] = follow_controller.rate_command(azimuth, elevation, follow_controller.GAIN,
+                                                         follow_controller.MAX_RATE)
     closed = follow.centre_distance(np.array(boxes), width, height)
     still = follow.centre_distance(sequence.boxes, width, height)
     return {"late_frames": late, "drop_every": drop_every,
@@ -90,12 +83,11 @@ def main(argv=None) -> int:
     parser.add_argument("--rate", type=float, default=5.0, help="camera rate, Hz")
     parser.add_argument("--checkpoint", type=Path, default=bundled_checkpoint("t"))
     args = parser.parse_args(argv)
-    controller = load_controller()
     tracker = Tracker.from_checkpoint(args.checkpoint, backend="torch", precision="fp32")   # initialize() starts afresh
     for seed in args.seeds:
         sequence = follow.follow_sequence(args.frames, seed)
         for late, drop_every in TIMINGS:
-            print(json.dumps({"seed": seed, **replay(sequence, tracker, controller, args.rate, late, drop_every)}),
+            print(json.dumps({"seed": seed, **replay(sequence, tracker, args.rate, late, drop_every)}),
                   flush=True)
     return 0
 

@@ -77,7 +77,7 @@ class ImageLibrary:
             library.backgrounds.append(image)
             library.files.append(str(path.relative_to(root)))
         for path in _matching(root, objects, "objects"):
-            cutout = _read_cutout(path, object_side)
+            cutout = read_cutout(path, object_side)
             if cutout is not None:
                 library.objects.append(cutout)
                 alpha_points = cv2.findNonZero((cutout[..., 3] > 127).astype(np.uint8))
@@ -98,7 +98,7 @@ def _matching(root: Path, patterns: Sequence[str], what: str) -> list[Path]:
     return paths
 
 
-def _read_cutout(path: Path, max_side: int) -> np.ndarray | None:
+def read_cutout(path: Path, max_side: int) -> np.ndarray | None:
     """RGBA cut-out cropped to its alpha, or None when it has no real alpha (not a cut-out)."""
     image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if image is None or image.ndim != 3 or image.shape[2] != 4:

@@ -9,7 +9,7 @@ project's torch backend), ``cudagraph`` (the search step captured once as a CUDA
 replayed), ``compile`` and ``compile-ro`` (torch.compile of the search step, the latter in
 reduce-overhead mode: CUDA graphs of the compiled pieces).
 
-The sequence is the official-code reference case (test/data/reference via test/reference_data.py:
+The sequence is the official-code reference case (test/data/reference via dptracker_core.model.reference:
 24 frames of 320x240) with its deterministic filled weights. Per configuration: the median and
 95th percentile of the whole ``Tracker.track`` call and of the network forward (``predict``), and
 the deviation of its boxes from the CPU fp32 tracker's over the sequence, closed loop. JSON to
@@ -34,12 +34,10 @@ import torch
 
 from dptracker_core.images import read_rgb
 from dptracker_core.model.head import HeadPeak
+from dptracker_core.model.reference import reference_model, reference_path, run_sequence
 from dptracker_core.tracker import TorchBackend, Tracker
 
 REPO = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(REPO / "test"))   # the reference case's reader, where the tests keep it
-
-import reference_data
 
 MODES = ("eager", "cudagraph", "compile", "compile-ro")
 PRECISIONS = ("fp32", "bf16", "fp16")
@@ -198,7 +196,7 @@ def measure(spec: str, models: dict, frames, init_box, reference: dict, args) ->
     start = time.perf_counter()
     timed = TimedBackend(make_backend(mode, models[variant], args.device, precision))
     tracker = Tracker(backend=timed)
-    boxes = reference_data.run_sequence(tracker, frames, init_box)   # includes compiling and capturing
+    boxes = run_sequence(tracker, frames, init_box)   # includes compiling and capturing
     setup_s = time.perf_counter() - start
     track_ms = timed_track(tracker, timed, frames, init_box, args.timed_frames)
     return {"status": "ok", "setup_s": round(setup_s, 2), "frames_timed": len(track_ms),
@@ -208,7 +206,7 @@ def measure(spec: str, models: dict, frames, init_box, reference: dict, args) ->
 
 def cpu_reference(variant: str, models: dict, frames, init_box, threads: int) -> np.ndarray:
     torch.set_num_threads(threads)
-    return reference_data.run_sequence(Tracker(models[variant]), frames, init_box)
+    return run_sequence(Tracker(models[variant]), frames, init_box)
 
 
 def device_info(device: str) -> dict:
@@ -257,8 +255,8 @@ def wait_for_reply(child, replies, deadline: float) -> dict:
 # --------------------------------------------------------------------------- the run
 
 def load_sequence(count: int | None) -> tuple[list, list]:
-    paths = sorted(reference_data.reference_path("seq").glob("*.png"))[:count]
-    init_box = np.loadtxt(reference_data.reference_path("seq", "init.txt"), delimiter=",").tolist()
+    paths = sorted(reference_path("seq").glob("*.png"))[:count]
+    init_box = np.loadtxt(reference_path("seq", "init.txt"), delimiter=",").tolist()
     return [read_rgb(p) for p in paths], init_box
 
 
@@ -268,7 +266,7 @@ def run(args) -> dict:
     torch.set_num_threads(1)   # no OpenMP team in this process: the forked children start clean
     frames, init_box = load_sequence(args.frames)
     variants = sorted({spec.split(":")[0] for spec in args.configs})
-    models = {v: reference_data.reference_model(v) for v in variants}
+    models = {v: reference_model(v) for v in variants}
     info = in_child(device_info, (args.device,), 60)
     threads = 1 if args.dry_run else os.cpu_count() or 1
     reference, official = {}, {}
@@ -278,7 +276,7 @@ def run(args) -> dict:
         if "result" not in reply:
             raise RuntimeError(f"CPU fp32 reference of {variant}: {reply['error']}")
         reference[variant] = reply["result"]
-        expected = np.loadtxt(reference_data.reference_path(f"track_{variant}.txt"), delimiter=",")[:len(frames)]
+        expected = np.loadtxt(reference_path(f"track_{variant}.txt"), delimiter=",")[:len(frames)]
         official[variant] = float(np.abs(reference[variant] - expected).max())
     results = []
     for spec in args.configs:
@@ -293,8 +291,8 @@ def run(args) -> dict:
         results.append({"config": spec, "variant": variant, "mode": mode, "precision": precision, **entry})
         print(format_row(results[-1]), flush=True)
     return {"schema": 1, "dry_run": args.dry_run, "environment": environment(args, info),
-            "reference": {"weights": "the reference case's fill rule (test/reference_data.py filled_state_dict)",
-                          "sequence": str(reference_data.reference_path("seq").relative_to(REPO)),
+            "reference": {"weights": "the reference case's fill rule (dptracker_core.model.reference filled_state_dict)",
+                          "sequence": str(reference_path("seq").relative_to(REPO)),
                           "frames": len(frames), "cpu_fp32_vs_official_max_px": official},
             "budget_s": args.budget_s, "wall_s": round(time.monotonic() - start, 1), "configs": results}
 

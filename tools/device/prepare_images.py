@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 import yaml
 
-from dptracker_core.data.real_scenes import IMAGE_SUFFIXES, _read_cutout, evaluation_only
+from dptracker_core.data.real_scenes import IMAGE_SUFFIXES, evaluation_only, read_cutout
 from dptracker_core.environment import cache_root
 from dptracker_core.images import read_rgb
 
@@ -75,7 +75,7 @@ def write_background(source: Path, target: Path, side: int, quality: int) -> Non
 
 def write_cutout(source: Path, target: Path, side: int) -> bool:
     """The cut-out as training loads it; False for files the library would skip (no real alpha)."""
-    rgba = _read_cutout(source, side)
+    rgba = read_cutout(source, side)
     if rgba is None:
         return False
     # The reader refuses near-opaque rectangles (coverage >= 0.97); cropped to its alpha, a cut-out

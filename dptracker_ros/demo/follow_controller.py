@@ -1,5 +1,4 @@
-#!/usr/bin/env python3
-"""follow_target: a proportional pan/tilt rate controller on the tracker's target direction.
+"""dptracker-follow-target: a proportional pan/tilt rate controller on the tracker's target direction.
 
 Subscribes /dptracker/target_direction (geometry_msgs/Vector3Stamped: the unit ray to the target in
 the camera's optical frame, which dptracker publishes only while the track is TRACKING) and publishes
@@ -13,8 +12,10 @@ The law is rates = -gain * (azimuth, elevation), each clipped to ``max_rate``: a
 optical axis pans the camera right, one above it tilts it up. When no direction came for
 ``timeout`` seconds (the target LOST, the track stopped, the tracker gone) it commands zero once.
 
-  python3 examples/follow_target.py --ros-args -p gain:=1.5 \
+  ros2 run dptracker_ros dptracker-follow-target --ros-args -p gain:=1.5 \
       -r /dptracker/target_direction:=/uav1/dptracker/target_direction
+
+The follow demo (``dptracker-demo --follow``) runs it; a starting point for a real gimbal.
 """
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from dptracker_ros.camera_geometry import bearing
+from ..camera_geometry import bearing
 
 GAIN = 1.5       # rad/s of rate per rad of bearing
 MAX_RATE = 1.0   # rad/s per axis

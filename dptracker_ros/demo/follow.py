@@ -6,7 +6,7 @@ head's current pan and tilt (``NightSequence.frame(i, gimbal_view(pan, tilt))``)
 the target's true box on ``/dptracker/ground_truth``. Between two frames the head turns by the newest
 rate command of ``/gimbal/rate_cmd`` times the frame interval; a command older than COMMAND_TIMEOUT_S
 counts as zero, as a gimbal's watchdog would have it. ``dptracker-node`` tracks and publishes
-``~/target_direction``, and ``examples/follow_target.py`` turns it into rate commands.
+``~/target_direction``, and ``dptracker-follow-target`` (``follow_controller``) turns it into rate commands.
 
 Open loop is the same flight with the head still: the generator's own boxes. The summary compares the
 target's distance from the image centre in both, as a plot (``follow_distance.png``) and as the share
@@ -15,7 +15,6 @@ of frames within WITHIN_WIDTHS of the image width.
 from __future__ import annotations
 
 import json
-import signal
 import subprocess
 import sys
 import time
@@ -32,10 +31,10 @@ from dptracker_core.synthetic import NightSequence, NightSequenceConfig, generat
 from dptracker_interfaces.msg import Track
 from dptracker_interfaces.srv import InitTrack
 
-from . import bag_report
-from .conversions import frame_to_image, stamp_to_ns
-from .demo import NODE_START_WAIT_S, DemoError, Monitor, _executable, prepare_flight
-from .topics import GROUND_TRUTH_QOS
+from .. import bag_report
+from ..conversions import frame_to_image, stamp_to_ns
+from ..topics import GROUND_TRUTH_QOS
+from .common import NODE_START_WAIT_S, DemoError, Monitor, executable, prepare_flight, stop
 
 IMAGE_TOPIC = "/camera/image_raw"      # the node finds /camera/camera_info beside it
 CAMERA_INFO_TOPIC = "/camera/camera_info"
@@ -43,7 +42,6 @@ RATE_TOPIC = "/gimbal/rate_cmd"
 OPTICAL_FRAME = "camera_optical_frame"
 COMMAND_TIMEOUT_S = 0.5
 WITHIN_WIDTHS = 0.15
-CONTROLLER = Path(__file__).resolve().parents[1] / "examples" / "follow_target.py"
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 
 
@@ -207,28 +205,14 @@ def plot_distance(open_loop: np.ndarray, closed_loop: np.ndarray, title: str, pa
     plt.close(figure)
 
 
-def stop(process: subprocess.Popen) -> None:
-    """SIGINT, as Ctrl-C would; killed when it has not ended 30 s later."""
-    if process.poll() is None:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-            raise DemoError(f"{process.args[0]} did not end within 30 s of SIGINT, killed") from None
-
-
 def run_flight(sequence: NightSequence, checkpoint: Path, out: Path, rate: float, backend: str,
                gain: float) -> tuple[Monitor, Flight, Path]:
     """Node + controller + the camera on its head; returns what the monitor saw, the flight and the bag."""
-    if not CONTROLLER.is_file():
-        raise DemoError(f"{CONTROLLER} not found: the follow demo runs from the source tree")
     bag = out / "bag"
-    node = subprocess.Popen([_executable("dptracker-node"), "--ros-args", "-r", f"image:={IMAGE_TOPIC}",
+    node = subprocess.Popen([executable("dptracker-node"), "--ros-args", "-r", f"image:={IMAGE_TOPIC}",
                              "-p", f"checkpoint:={checkpoint}", "-p", f"backend:={backend}",
                              "-p", f"bag_path:={bag}", "-p", "image_qos:=reliable"])
-    controller = subprocess.Popen([sys.executable, str(CONTROLLER), "--ros-args", "-p", f"gain:={gain}"])
+    controller = subprocess.Popen([executable("dptracker-follow-target"), "--ros-args", "-p", f"gain:={gain}"])
     monitor = Monitor()
     monitor.start(IMAGE_TOPIC)
     try:
@@ -295,7 +279,7 @@ def print_summary(summary: dict) -> None:
           f"\nCLE plot: {summary['cle_plot']}")
 
 
-def main(args) -> int:
+def run(args) -> int:
     """The follow demo with dptracker-demo's parsed arguments (frames, seed, rate, backend, checkpoint, out, gain)."""
     started = time.monotonic()
     try:
