@@ -145,7 +145,7 @@ def test_rebuild_script_stores_the_bundled_models_tracker_settings():
     from dptracker_core.assets import bundled_checkpoint
     from dptracker_core.tracker import stored_tracker_settings, tracker_settings_from_flat
     script = (pathlib.Path(__file__).resolve().parent.parent / "tools" / "train_bundled_model.sh").read_text()
-    exported = ast.literal_eval(re.findall(r'"(\{[^"]*\})"', script.split("dptracker_core/assets/dptracker_t_bundled.pth")[-1])[0])
+    exported = ast.literal_eval(re.findall(r'"(\{[^"]*\})"', script.split('export_weights "$RESULT"')[-1])[0])
     assert tracker_settings_from_flat(exported) == stored_tracker_settings(bundled_checkpoint("t"))
 
 

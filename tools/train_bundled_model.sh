@@ -12,8 +12,16 @@
 #      search, size bounds, centre refinement: tools/eval_bundled_model.py --validation, docs/model-card.md).
 # Every training step is time-boxed and resumable: rerun this script to continue after an interruption.
 # CPU threads per run: TRAIN_THREADS (default 1, as the shipped model was trained).
+# The result goes to $OUT/dptracker_t_bundled.pth; --replace-shipped writes it over the shipped
+# dptracker_core/assets/dptracker_t_bundled.pth instead (then rerun tools/ship_traced_graphs.py).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+SHIPPED=dptracker_core/assets/dptracker_t_bundled.pth
+case "${1:-}" in
+    "") ;;
+    --replace-shipped) REPLACE_SHIPPED=1 ;;
+    *) echo "usage: $0 [--replace-shipped]" >&2; exit 2 ;;
+esac
 OUT=${OUT:-/tmp/dptracker_bundled}
 IMAGES=${IMAGES:-${DPTRACKER_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/dptracker}/image_sources}
 START=${START:-/tmp/dptracker_t_synthetic.pth}
@@ -49,6 +57,9 @@ continue_at_high_lr "$OUT/cutouts" seed=52 data.datasets.0.options.seed=1820000 
 cutouts=$!
 wait "$mixture"
 wait "$cutouts"
-export_weights dptracker_core/assets/dptracker_t_bundled.pth \
+RESULT="$OUT/dptracker_t_bundled.pth"
+[ "${REPLACE_SHIPPED:-0}" = 1 ] && RESULT="$SHIPPED"
+export_weights "$RESULT" \
     "{'size_update_rate': 0.1, 'appearance_weight': 3.0, 'appearance_scale_step': 0.03, 'appearance_scale_min_match': 0.5, 'max_size_change': 2.0, 'appearance_centre_rate': 1.0, 'appearance_centre_min_match': 0.7}" \
     "$OUT/mixture/checkpoints/last.pth.tar" "$OUT/cutouts/checkpoints/last.pth.tar"
+echo "$RESULT"
