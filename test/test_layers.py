@@ -42,9 +42,12 @@ def imported_modules(path: Path):
         elif isinstance(node, ast.ImportFrom):
             if node.level:
                 base = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
-                yield f"{base}.{node.module}" if node.module else base
-            elif node.module:
-                yield node.module
+                module = f"{base}.{node.module}" if node.module else base
+            else:
+                module = node.module
+            yield module
+            # `from package import module` imports that module too (a plain name is no module: no file)
+            yield from (f"{module}.{alias.name}" for alias in node.names)
 
 
 def test_every_part_has_a_layer():
@@ -65,7 +68,8 @@ def test_imports_point_down(path):
 
 
 def module_file(module: str) -> Path | None:
-    """The file of a dptracker_core module or package (its ``__init__``), or None for a name inside one."""
+    """The file of a dptracker_core or dptracker_ros module or package (its ``__init__``), or None for a
+    name inside one."""
     base = CORE.parent.joinpath(*module.split("."))
     for candidate in (base.with_suffix(".py"), base / "__init__.py"):
         if candidate.is_file():
@@ -73,11 +77,13 @@ def module_file(module: str) -> Path | None:
     return None
 
 
-def test_no_import_circles_inside_the_package():
+@pytest.mark.parametrize("package", ["dptracker_core", "dptracker_ros"])
+def test_no_import_circles_inside_the_package(package):
     """No chain of imports, at any depth of a file (lazy ones too), leads a module back to itself."""
-    graph = {path: {target for module in imported_modules(path) if module.startswith("dptracker_core.")
+    root = CORE.parent / package
+    graph = {path: {target for module in imported_modules(path) if module.startswith(f"{package}.")
                     and (target := module_file(module)) is not None and target != path}
-             for path in CORE.rglob("*.py")}
+             for path in root.rglob("*.py")}
     # A package's __init__ re-exports its modules, so an edge into it reaches every module it imports;
     # a circle must be closed by a module that is not only re-exported.
     visiting, done, circles = [], set(), []
@@ -88,7 +94,7 @@ def test_no_import_circles_inside_the_package():
         if path in visiting:
             circle = visiting[visiting.index(path):] + [path]
             if not all(p.name == "__init__.py" for p in circle[:-1]):
-                circles.append(" -> ".join(str(p.relative_to(CORE)) for p in circle))
+                circles.append(" -> ".join(str(p.relative_to(root)) for p in circle))
             return
         visiting.append(path)
         for target in sorted(graph[path]):
