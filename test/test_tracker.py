@@ -566,3 +566,13 @@ def test_flat_stage_options_that_changed_nothing_are_left_out():
     assert tracker_settings_from_flat({"size_update_rate": 1.0, "max_size_change": 0.0}) == TrackerSettings()
     with pytest.raises(ValueError, match="Appearance weight must be in"):
         tracker_settings_from_flat({"appearance_weight": -1.0})
+
+
+def test_the_core_config_holds_only_the_official_procedures_fields():
+    """Crop factors and sizes and the clip margin: everything else is a stage's, or the confidence state's."""
+    import dataclasses
+
+    from dptracker_core.tracker.tracker import TrackerConfig
+
+    assert {f.name for f in dataclasses.fields(TrackerConfig)} == {
+        "template_factor", "template_size", "search_factor", "search_size", "clip_margin"}
