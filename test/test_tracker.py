@@ -576,3 +576,10 @@ def test_the_core_config_holds_only_the_official_procedures_fields():
 
     assert {f.name for f in dataclasses.fields(TrackerConfig)} == {
         "template_factor", "template_size", "search_factor", "search_size", "clip_margin"}
+
+
+def test_the_previous_bundled_files_flat_settings_load_as_the_stages():
+    """The settings stored in the bundled file before this one (the real-scene model, commit 3639cbd)."""
+    previous = {"size_update_rate": 0.1, "appearance_weight": 3.0}
+    assert tracker_settings_from_flat(previous) == TrackerSettings(
+        stages=(SizeUpdateConfig(rate=0.1), AppearanceConfig(weight=3.0)))
