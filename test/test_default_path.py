@@ -8,11 +8,11 @@ from dptracker_core.tracker.paths import choose_path
 from dptracker_core.tracker.registry import graph_kind
 
 
-def test_exports_into_the_named_cache_once(monkeypatch, tmp_path):
+def test_exports_into_the_named_cache_once(monkeypatch, tmp_path, tiny_checkpoint):
     monkeypatch.setenv("DPTRACKER_CACHE", str(tmp_path / "cache"))
     exports, lines = [], []
     monkeypatch.setattr(default_path, "exported_graphs", lambda model, kind, cache: exports.append((model, kind, cache)))
-    checkpoint = bundled_checkpoint("t")
+    checkpoint = tiny_checkpoint
     assert default_path.export_default_path(checkpoint, log=lines.append)
     [(model, kind, cache)] = exports
     chosen = choose_path(checkpoint)
@@ -33,3 +33,11 @@ def test_the_torch_path_exports_nothing(monkeypatch):
 def test_an_unusable_checkpoint_is_one_line(tmp_path, capsys):
     assert default_path.main(["--checkpoint", str(tmp_path / "absent.pth")]) == 1
     assert capsys.readouterr().err == f"error: {tmp_path / 'absent.pth'}: no such checkpoint file\n"
+
+
+def test_the_bundled_models_default_path_is_installed_from_the_package(monkeypatch, tmp_path):
+    """It ships exported: an empty cache gets it without an export."""
+    monkeypatch.setenv("DPTRACKER_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(default_path, "exported_graphs", lambda *args: pytest.fail("exported"))
+    assert not default_path.export_default_path(bundled_checkpoint("t"))
+    assert list((tmp_path / "cache").glob("*/openvino/dptracker_checksums.json"))
