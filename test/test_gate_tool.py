@@ -98,3 +98,41 @@ def test_results_of_other_tracker_settings_go_to_their_own_folder():
     assert bundled.result_name("kept", ()) == "kept"
     assert bundled.result_name("kept", (("size_update_rate", 0.05), ("window_power", 2))) == \
         "kept@size_update_rate=0.05@window_power=2"
+
+
+def test_gone_sets_draw_seeds_no_other_set_nor_any_training_config_draws(repo_root):
+    import yaml
+
+    assert bundled.VALIDATION_SETS["ValGone"] == len(bundled.VAL_GONE_SEEDS) == 16
+    assert bundled.HELD_OUT_SETS["Gone"] == len(bundled.GONE_SEEDS) == 16
+    gone = set(bundled.VAL_GONE_SEEDS) | set(bundled.GONE_SEEDS)
+    others = (bundled.REAL_SEEDS, bundled.DISTRACTOR_SEEDS, bundled.VALIDATION_SEEDS, bundled.DEFORM_SEEDS,
+              bundled.PHOTO_SEEDS, bundled.FLIGHT_SEEDS)
+    assert not gone & {seed for seeds in others for seed in seeds}
+    for config in (repo_root / "config").glob("train*.yaml"):
+        for dataset in yaml.safe_load(config.read_text())["data"]["datasets"]:
+            if dataset["name"] == "real_scenes":
+                first = dataset["options"].get("seed", 0)
+                trained = range(first, first + dataset["options"]["num_sequences"])
+                assert not any(seed in trained for seed in gone), f"{config.name} draws a Gone set's seeds"
+
+
+def test_gone_sets_are_written_only_when_asked(tmp_path):
+    for name, count in bundled.VALIDATION_SETS.items():   # every other set complete: nothing to write
+        if name != "ValGone":
+            (tmp_path / name / "anno").mkdir(parents=True)
+            for k in range(count):
+                (tmp_path / name / "anno" / f"{k}.txt").touch()
+    roots = bundled.write_sets(tmp_path, tmp_path / "no_images", 10, validation=True)
+    assert "ValGone" not in roots and not (tmp_path / "ValGone").exists()
+    from dptracker_core.data.datasets import DatasetError
+
+    with pytest.raises(DatasetError, match="no image root"):   # asked for, it is filmed
+        bundled.write_sets(tmp_path, tmp_path / "no_images", 10, validation=True, requested=("ValGone",))
+
+
+def test_the_summary_gives_the_confidence_auc_of_trackers_with_scores():
+    metrics = {name: {"success": 50.0, "precision": 60.0, "per_sequence": {"s0": {"success": 50.0}}}
+               for name in ("kept", "CSRT")}
+    table = bundled.per_sequence_table("ValGone", metrics, {"kept": 0.8124, "CSRT": float("nan")})
+    assert "| **confidence ROC AUC** | 0.812 | – |" in table.splitlines()

@@ -470,10 +470,15 @@ class SceneSequence:
         frame = cv2.warpPerspective(self.background, self.cameras[i], size, flags=cv2.INTER_LINEAR,
                                     borderMode=cv2.BORDER_REFLECT101)
         movers = list(self.distractors) + ([self.target] if self.target_is_cutout else [])
+        return self._composite(frame, i, movers, self._outline)
+
+    def _composite(self, frame: np.ndarray, i: int, movers: list, outline) -> np.ndarray:
+        """Frame i from its warped background: ``movers`` and the occluder pasted, motion blur along
+        ``outline``'s image motion during the exposure, then the night's light and noise."""
         for mover in movers + ([self.occluder] if self.occluder is not None else []):
             self._paste(frame, mover, i)
-        if i > 0:   # motion blur along the target's image motion during the exposure
-            motion = self._outline(i).mean(0) - self._outline(i - 1).mean(0)
+        if i > 0:
+            motion = outline(i).mean(0) - outline(i - 1).mean(0)
             length = float(np.hypot(*motion)) * self.exposure_fraction
             if length > 1.5:
                 frame = cv2.filter2D(frame, -1, motion_blur_kernel(length, float(np.arctan2(motion[1], motion[0]))))

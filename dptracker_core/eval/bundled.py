@@ -3,7 +3,7 @@
     dptracker-eval-bundled [--checkpoint PATH ...] [--image-root DIR] [--work DIR]
     python -m dptracker_core.eval.bundled ...
 
-Three sets, none of which training ever saw (see docs/model-card.md):
+Three sets and one on request, none of which training ever saw (see docs/model-card.md):
 - ``RealDay``: real photographs and cut-outs held out by source (the Debian package mate-backgrounds
   and Tux Paint's vehicles/ and people/ stamps; tools/fetch_image_sources.sh downloads them) filmed by
   the scene generator's moving camera in daylight. Ground truth: the generator's exact boxes (the
@@ -12,8 +12,11 @@ Three sets, none of which training ever saw (see docs/model-card.md):
   (sRGB values to the power 2.2, times 0.35, plus Gaussian noise of sigma 4 grey levels).
 - ``Distractor``: dptracker_core.eval.distractor_scenes, a generator no training set uses (a
   textured target and a look-alike distractor over a dark noisy background).
+- ``Gone``, only when --sets names it: RealDay's sources filmed by dptracker_core.eval.gone_scenes (the
+  target is absent for 1-3 s, ground truth 0,0,0,0, and comes back outside the search region).
 Sequences are written in the UAVDark135 layout and scored by dptracker_core.eval (one-pass,
-pysot metrics); the sets, results, reports and a per-sequence table (``summary.md``) go under --work.
+pysot metrics); the sets, results, reports and a per-sequence table (``summary.md``, with the ROC AUC
+of the peak score as a classifier of on-target frames: dptracker_core.eval.confidence) go under --work.
 With --gate, the accuracy gate goes to ``<checkpoint>.gate.json`` (dptracker_core.tracker.paths reads it).
 """
 from __future__ import annotations
@@ -47,10 +50,21 @@ PHOTO_SEEDS = range(620000, 620016)
 # The product's own footage: the night generator's flights (the demos'), each over a city of its own;
 # its training sequences use seeds 1000..1099 and cities 1000..1024.
 FLIGHT_SEEDS = range(630000, 630016)
+# Targets that disappear and come back elsewhere (dptracker_core.eval.gone_scenes), by day with look-alikes:
+# on the training sources (ValGone) and on the held-out ones (Gone).
+VAL_GONE_SEEDS = range(640000, 640016)
+GONE_SEEDS = range(710000, 710016)
+# Targets up to 80 px (square root of the area) at the start, not 110: a frame must have room for the
+# target to come back outside the search region (4 times that) around where it vanished.
+GONE_SCENE = {"distractor_probability": 1.0, "region_look_alike_probability": 1.0, "target_size": (14.0, 80.0)}
+# Sets written and run only when --sets names them.
+ON_REQUEST_SETS = ("ValGone", "Gone")
 # Each run's sets and their sizes in sequences.
-HELD_OUT_SETS = {"RealDay": len(REAL_SEEDS), "RealNight": len(REAL_SEEDS), "Distractor": len(DISTRACTOR_SEEDS)}
+HELD_OUT_SETS = {"RealDay": len(REAL_SEEDS), "RealNight": len(REAL_SEEDS), "Distractor": len(DISTRACTOR_SEEDS),
+                 "Gone": len(GONE_SEEDS)}
 VALIDATION_SETS = {"ValDay": len(VALIDATION_SEEDS), "ValNight": len(VALIDATION_SEEDS), "ValDeform": len(DEFORM_SEEDS),
-                   "ValPhotoDay": len(PHOTO_SEEDS), "ValPhotoNight": len(PHOTO_SEEDS), "ValFlight": len(FLIGHT_SEEDS)}
+                   "ValPhotoDay": len(PHOTO_SEEDS), "ValPhotoNight": len(PHOTO_SEEDS), "ValFlight": len(FLIGHT_SEEDS),
+                   "ValGone": len(VAL_GONE_SEEDS)}
 DEFORM_AMPLITUDE = 0.35
 
 
@@ -86,6 +100,19 @@ def real_sequences(image_root: Path, num_frames: int, backgrounds, objects, seed
                                  scene_sequence.boxes)
 
 
+def gone_sequences(image_root: Path, num_frames: int, backgrounds, objects, seeds):
+    """Day sequences of each seed whose target is absent for a while and comes back elsewhere
+    (dptracker_core.eval.gone_scenes), with GONE_SCENE's look-alikes."""
+    from ..data.real_scenes import ImageLibrary, SceneConfig
+    from .gone_scenes import GoneScene
+    library = ImageLibrary.from_patterns(image_root, backgrounds, objects)
+    config = SceneConfig(num_frames=num_frames, light_levels=("day",), light_weights=(1.0,), **GONE_SCENE)
+    for seed in seeds:
+        scene = GoneScene(library, config, seed)
+        kind = "cutout" if scene.target_is_cutout else "region"
+        yield ClipSequence(f"gone_{seed}_{kind}", [scene.frame(i) for i in range(num_frames)], scene.boxes)
+
+
 def darkened(day: ClipSequence, seed: int) -> ClipSequence:
     """``day`` under the fixed night rule (``darken``), frame by frame."""
     return ClipSequence(f"{day.name}_night", [darken(f, seed * 1000 + i) for i, f in enumerate(day.frames)], day.boxes)
@@ -113,16 +140,19 @@ def night_flights(num_frames: int):
         yield generate_sequence(NightSequenceConfig(width=640, height=480, num_frames=num_frames, seed=seed))
 
 
-def write_sets(work: Path, image_root: Path, num_frames: int, validation: bool = False) -> dict[str, Path]:
+def write_sets(work: Path, image_root: Path, num_frames: int, validation: bool = False,
+               requested=()) -> dict[str, Path]:
     """The held-out sets, or with ``validation`` the sets that settings and weights are chosen on:
     training sources under seeds that training never draws, by day and darkened (ValDay, ValNight),
     by day with deforming cut-outs (ValDeform), the training cut-outs over photographs held out by
     source, whose photo-region targets are unseen as well, by day and darkened (ValPhotoDay,
-    ValPhotoNight), and the night generator's flights over unseen cities (ValFlight). No Distractor
-    set: its generator stays unseen. Sets already under ``work`` are kept."""
+    ValPhotoNight), the night generator's flights over unseen cities (ValFlight) and, if ``requested``,
+    targets that disappear on the training sources (ValGone). No Distractor set: its generator stays
+    unseen. ON_REQUEST_SETS are written only if ``requested``; sets already under ``work`` are kept."""
     from ..synthetic import write_uavdark_layout
 
-    expected = VALIDATION_SETS if validation else HELD_OUT_SETS
+    expected = {name: n for name, n in (VALIDATION_SETS if validation else HELD_OUT_SETS).items()
+                if name not in ON_REQUEST_SETS or name in requested}
     roots = {name: work / name for name in expected}
     missing = {name for name, n in expected.items() if len(list((roots[name] / "anno").glob("*.txt"))) != n}
 
@@ -146,10 +176,12 @@ def write_sets(work: Path, image_root: Path, num_frames: int, validation: bool =
         write_day_and_night("ValPhotoDay", "ValPhotoNight",
                             real_sequences(image_root, num_frames, VALIDATION_BACKGROUNDS, objects, PHOTO_SEEDS))
         write("ValFlight", night_flights(num_frames))
+        write("ValGone", gone_sequences(image_root, num_frames, backgrounds, objects, VAL_GONE_SEEDS))
     else:
         write_day_and_night("RealDay", "RealNight",
                             real_sequences(image_root, num_frames, HELD_OUT_BACKGROUNDS, HELD_OUT_OBJECTS, REAL_SEEDS))
         write("Distractor", distractor_sequences(num_frames))
+        write("Gone", gone_sequences(image_root, num_frames, HELD_OUT_BACKGROUNDS, HELD_OUT_OBJECTS, GONE_SEEDS))
     return roots
 
 
@@ -182,7 +214,7 @@ def paired_difference(metrics: dict, reference: str, other: str) -> tuple[float,
     return float(differences.mean()), float(spread)
 
 
-def per_sequence_table(set_name: str, metrics: dict) -> str:
+def per_sequence_table(set_name: str, metrics: dict, confidence_aucs: dict | None = None) -> str:
     trackers = list(metrics)
     names = sorted(next(iter(metrics.values()))["per_sequence"])
     lines = [f"| {set_name} sequence | " + " | ".join(trackers) + " |", "|---|" + "---:|" * len(trackers)]
@@ -191,6 +223,10 @@ def per_sequence_table(set_name: str, metrics: dict) -> str:
         lines.append(f"| {name} | " + " | ".join(f"{v:.1f}" for v in row) + " |")
     lines.append("| **mean AUC / prec@20** | " + " | ".join(
         f"**{metrics[t]['success']:.1f}** / {metrics[t]['precision']:.1f}" for t in trackers) + " |")
+    if confidence_aucs:   # trackers without scores (the baselines) have none
+        lines.append("| **confidence ROC AUC** | " + " | ".join(
+            f"{value:.3f}" if np.isfinite(value) else "–" for value in (confidence_aucs.get(t, np.nan) for t in trackers))
+            + " |")
     if len(trackers) > 1:
         differences = (paired_difference(metrics, trackers[0], t) for t in trackers[1:])
         lines.append(f"| **minus {trackers[0]}, mean +- SE** | | " + " | ".join(
@@ -244,7 +280,8 @@ def main(argv=None) -> int:
                              "photographs held out by source, and night flights over unseen cities) instead of the held-out ones: "
                              "for choosing tracker settings and weights, never for reporting")
     parser.add_argument("--sets", nargs="+", metavar="SET",
-                        help="run only these of the sets (e.g. ValPhotoDay ValPhotoNight); all of them are written")
+                        help="run only these of the sets (e.g. ValPhotoDay ValPhotoNight); all of them are written, "
+                             f"and {' and '.join(ON_REQUEST_SETS)} only when named here")
     parser.add_argument("--tracker", nargs="*", default=(), metavar="FIELD=VALUE",
                         help="flat tracker settings (dptracker_core.tracker.tracker_settings_from_flat) over the "
                              "checkpoint's stored ones, e.g. size_update_rate=0.5")
@@ -263,6 +300,7 @@ def main(argv=None) -> int:
         # OpenVINO would run fp32 here and the gate would record a pass that bf16 never earned.
         parser.error("a bf16 gate needs a CPU with native bf16 (avx512_bf16 or amx_bf16); this one has none")
 
+    from .confidence import confidence_auc
     from .datasets import read_benchmark
     from .report import markdown_table, write_report
     from .runner import CheckpointTrackerFactory, run_benchmark
@@ -272,7 +310,7 @@ def main(argv=None) -> int:
     sets = VALIDATION_SETS if args.validation else HELD_OUT_SETS
     if unknown := sorted(set(args.sets or ()) - set(sets)):
         parser.error(f"--sets: no set {', '.join(unknown)} in this run; it has {', '.join(sets)}")
-    roots = write_sets(args.work, args.image_root, args.frames, args.validation)
+    roots = write_sets(args.work, args.image_root, args.frames, args.validation, args.sets or ())
     if args.sets:
         roots = {name: root for name, root in roots.items() if name in args.sets}
     models = dict(item.split("=", 1) if "=" in item else (Path(item).stem, item) for item in args.checkpoint)
@@ -307,7 +345,8 @@ def main(argv=None) -> int:
         metrics = write_report(set_name, sequences, folders, args.work / "report" / set_name)
         set_metrics[set_name] = metrics
         print(markdown_table([metrics]), end="")
-        summary.append(per_sequence_table(set_name, metrics))
+        summary.append(per_sequence_table(set_name, metrics,
+                                          {folder.name: confidence_auc(sequences, folder) for folder in folders}))
     if args.gate:
         from ..tracker.paths import gate_path
 

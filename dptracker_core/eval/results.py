@@ -1,9 +1,11 @@
 """Raw tracking results on disk.
 
 One folder per tracker, named after the tracker, holding ``<seq>.txt`` (one
-``x,y,w,h`` box per frame, the first line being the initialisation box) and
-optionally ``<seq>_time.txt`` (seconds per frame).  This is the layout of both
-toolkits the night benchmarks are evaluated with: pysot's
+``x,y,w,h`` box per frame, the first line being the initialisation box),
+optionally ``<seq>_time.txt`` (seconds per frame) and, for trackers with a
+confidence, ``<seq>_score.txt`` (peak score per frame, ``nan`` for the
+initialisation frame).  The boxes are in the layout of both toolkits the
+night benchmarks are evaluated with: pysot's
 ``results/<dataset>/<tracker>/<seq>.txt`` (comma-separated floats, e.g. UDAT's
 released ``raw_results/NAT2021/<tracker>/``) and pytracking's
 ``tracking_results/<tracker>/<parameter>/<seq>.txt`` (tab-separated, as written
@@ -29,6 +31,10 @@ def result_path(results_dir, sequence_name):
 
 def time_path(results_dir, sequence_name):
     return Path(results_dir) / f"{sequence_name}_time.txt"
+
+
+def score_path(results_dir, sequence_name):
+    return Path(results_dir) / f"{sequence_name}_score.txt"
 
 
 def is_complete(results_dir, sequence):

@@ -22,7 +22,7 @@ from tqdm import tqdm
 from ..box_files import write_boxes
 from ..environment import spawned_child_ended
 from ..images import read_rgb
-from .results import is_complete, result_path, time_path
+from .results import is_complete, result_path, score_path, time_path
 
 
 @dataclass(frozen=True)
@@ -46,19 +46,22 @@ class CheckpointTrackerFactory:
 
 
 def track_sequence(tracker, sequence):
-    """Boxes ``(N, 4)`` and per-frame tracker seconds ``(N,)`` (image loading excluded)."""
-    boxes, seconds = [], []
+    """Boxes ``(N, 4)``, per-frame tracker seconds ``(N,)`` (image loading excluded) and peak scores
+    ``(N,)``: NaN for the initialisation frame and for a tracker whose results have none (the baselines)."""
+    boxes, seconds, scores = [], [], []
     for index, frame_path in enumerate(sequence.frame_paths):
         image = read_rgb(frame_path)
         start = time.perf_counter()
         if index == 0:
-            box = tuple(float(v) for v in sequence.ground_truth[0])
+            box, score = tuple(float(v) for v in sequence.ground_truth[0]), np.nan
             tracker.initialize(image, box)
         else:
-            box = tracker.track(image).box
+            result = tracker.track(image)
+            box, score = result.box, getattr(result, "score", np.nan)
         seconds.append(time.perf_counter() - start)
         boxes.append(box)
-    return np.asarray(boxes, dtype=np.float64), np.asarray(seconds)
+        scores.append(score)
+    return np.asarray(boxes, dtype=np.float64), np.asarray(seconds), np.asarray(scores, dtype=np.float64)
 
 
 def _write_atomically(path, write):
@@ -67,10 +70,12 @@ def _write_atomically(path, write):
     os.replace(partial, path)
 
 
-def save_sequence_result(results_dir, sequence_name, boxes, seconds):
+def save_sequence_result(results_dir, sequence_name, boxes, seconds, scores):
     # The box file goes last: its presence with a full line count marks the sequence as done.
     _write_atomically(time_path(results_dir, sequence_name),
                       lambda path: np.savetxt(path, seconds, fmt="%.6f"))
+    if not np.isnan(scores).all():
+        _write_atomically(score_path(results_dir, sequence_name), lambda path: np.savetxt(path, scores, fmt="%.6f"))
     _write_atomically(result_path(results_dir, sequence_name), lambda path: write_boxes(path, boxes))
 
 

@@ -1,0 +1,64 @@
+"""The tracker's confidence as a classifier of its own boxes.
+
+Per frame, the peak score (``Tracker.track``'s ``score``, saved by the runner as ``<seq>_score.txt``)
+against whether the box is on the target: **on target** is IoU >= ON_TARGET_IOU with a valid
+ground-truth box; **off target** is a lower IoU, or the target absent (ground truth of no size or NaN,
+as metrics.py has it), whatever the tracker reports. The first frame (initialisation, no score) is left
+out; the frames of a set's sequences are pooled, each weighing the same.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..box_files import read_boxes
+from ..geometry import overlap_ratio
+from .results import ResultFileError, result_path, score_path
+
+ON_TARGET_IOU = 0.3
+
+
+def roc_auc(scores, positive) -> float:
+    """Area under the ROC curve: the chance that a random positive frame outscores a random negative one,
+    ties counting half; NaN without both. sklearn is not a dependency: this is the Mann-Whitney rank
+    statistic, in numpy."""
+    scores, positive = np.asarray(scores, np.float64), np.asarray(positive, bool)
+    positives, negatives = int(positive.sum()), int((~positive).sum())
+    if positives == 0 or negatives == 0:
+        return float("nan")
+    _, inverse, counts = np.unique(scores, return_inverse=True, return_counts=True)
+    mean_ranks = np.cumsum(counts) - (counts - 1) / 2   # 1-based; tied scores share their mean rank
+    rank_sum = mean_ranks[inverse][positive].sum()
+    return float((rank_sum - positives * (positives + 1) / 2) / (positives * negatives))
+
+
+def on_target(ground_truth, boxes) -> np.ndarray:
+    """Per frame, whether the box has IoU >= ON_TARGET_IOU with a ground truth of positive size."""
+    ground_truth, boxes = np.asarray(ground_truth, np.float64), np.asarray(boxes, np.float64)
+    valid = (ground_truth[:, 2] > 0) & (ground_truth[:, 3] > 0)
+    hits = np.zeros(len(ground_truth), bool)
+    hits[valid] = overlap_ratio(ground_truth[valid], boxes[valid]) >= ON_TARGET_IOU
+    return hits
+
+
+def confidence_frames(sequences, results_dir) -> tuple[np.ndarray, np.ndarray]:
+    """Pooled ``(scores, on_target)`` of every frame but the first of the sequences with a score file."""
+    scores, hits = [], []
+    for sequence in sequences:
+        path = score_path(results_dir, sequence.name)
+        if not path.exists():
+            continue
+        sequence_scores = np.loadtxt(path, ndmin=1)
+        boxes = read_boxes(result_path(results_dir, sequence.name))
+        if not len(sequence_scores) == len(boxes) == len(sequence):
+            raise ResultFileError(f"{path}: {len(sequence_scores)} scores and {len(boxes)} boxes "
+                                  f"for {len(sequence)} frames")
+        scores.append(sequence_scores[1:])
+        hits.append(on_target(sequence.ground_truth, boxes)[1:])
+    if not scores:
+        return np.zeros(0), np.zeros(0, bool)
+    return np.concatenate(scores), np.concatenate(hits)
+
+
+def confidence_auc(sequences, results_dir) -> float:
+    """ROC AUC of the peak score as a classifier of on-target frames over ``sequences``; NaN without scores."""
+    return roc_auc(*confidence_frames(sequences, results_dir))
