@@ -56,7 +56,7 @@ setup(
     # Bundled model weights, the traced graphs of T and B, the bundled model's exported default path
     # (dptracker_core/assets) and the console's page ship inside the packages.
     package_data={'dptracker_core': ['assets/*.pth', 'assets/*.gate.json', 'assets/traced/*.onnx',
-                                     'assets/exports/*/*/*'],
+                                     'assets/exports/*/*.tar.xz'],
                   'dptracker_ros': ['console/static/*']},
     data_files=_data_files(),
     install_requires=['setuptools'],

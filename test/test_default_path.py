@@ -36,8 +36,10 @@ def test_an_unusable_checkpoint_is_one_line(tmp_path, capsys):
 
 
 def test_the_bundled_models_default_path_is_installed_from_the_package(monkeypatch, tmp_path):
-    """It ships exported: an empty cache gets it without an export."""
+    """It ships exported: an empty cache gets it without an export step."""
+    from dptracker_core.tracker import registry
+
     monkeypatch.setenv("DPTRACKER_CACHE", str(tmp_path / "cache"))
-    monkeypatch.setattr(default_path, "exported_graphs", lambda *args: pytest.fail("exported"))
-    assert not default_path.export_default_path(bundled_checkpoint("t"))
+    monkeypatch.setattr(registry, "_run_export_process", lambda *args: pytest.fail("exported"))
+    default_path.export_default_path(bundled_checkpoint("t"))
     assert list((tmp_path / "cache").glob("*/openvino/dptracker_checksums.json"))

@@ -7,7 +7,7 @@ import pytest
 
 from dptracker_core.export import ExportedModel
 from dptracker_core.export.integrity import write_checksums
-from dptracker_core.tracker.registry import _export_once, cache_problem, graphs_cached
+from dptracker_core.tracker.registry import _export_once, cache_problem, exported_graphs, graphs_cached
 
 
 def fake_export(directory: pathlib.Path) -> pathlib.Path:
@@ -49,18 +49,24 @@ def test_a_damaged_export_is_found_named_and_removed(tmp_path, damage):
 def test_the_bundled_model_ships_its_default_path_and_a_first_use_installs_it(tmp_path):
     """A first start of the bundled model needs no export: its OpenVINO graphs ship, for this code and
     these versions (after a change to the model or export code: tools/ship_traced_graphs.py)."""
+    import tarfile
+
     from dptracker_core.assets import bundled_checkpoint
-    from dptracker_core.export.integrity import export_damage
     from dptracker_core.model import build_model, load_checkpoint
-    from dptracker_core.tracker.registry import SHIPPED_EXPORTS, cache_folder, weights_fingerprint
+    from dptracker_core.tracker.registry import cache_folder, shipped_archive, weights_fingerprint
 
     model = build_model("t", mine=False)
     load_checkpoint(model, bundled_checkpoint("t"))
     fingerprint = weights_fingerprint(model)
-    shipped = SHIPPED_EXPORTS / fingerprint / "openvino"
-    assert shipped.is_dir(), f"no shipped export for the bundled model's fingerprint {fingerprint}: " \
-                             "run tools/ship_traced_graphs.py"
-    assert export_damage(shipped) is None
+    archive = shipped_archive(tmp_path / fingerprint / "openvino")
+    assert archive.is_file(), f"no shipped export for the bundled model's fingerprint {fingerprint}: " \
+                              "run tools/ship_traced_graphs.py"
+    assert archive.stat().st_size < 20e6
+    assert "no DPTracker export" in cache_problem(model, "openvino", tmp_path / fingerprint)   # still packed
+    exported_graphs(model, "openvino", tmp_path / fingerprint)
     assert cache_problem(model, "openvino", tmp_path / fingerprint) is None
-    assert (tmp_path / fingerprint / "openvino" / "search.bin").read_bytes() == (shipped / "search.bin").read_bytes()
+    installed = tmp_path / fingerprint / "openvino"
+    with tarfile.open(archive, "r:xz") as tar:
+        assert sorted(tar.getnames()) == sorted(p.name for p in installed.iterdir())
+        assert (installed / "search.bin").read_bytes() == tar.extractfile("search.bin").read()
     assert cache_folder(model, tmp_path / fingerprint).name == fingerprint

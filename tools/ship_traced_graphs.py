@@ -14,6 +14,7 @@ import os
 import pathlib
 import shutil
 import sys
+import tarfile
 import tempfile
 
 
@@ -44,16 +45,18 @@ def ship_bundled_default_path() -> None:
     reduced path) exported into the package, so that its first start needs no export."""
     from dptracker_core.assets import bundled_checkpoint
     from dptracker_core.model import build_model, load_checkpoint
-    from dptracker_core.tracker.registry import SHIPPED_EXPORTS, cache_folder, exported_graphs
+    from dptracker_core.tracker.registry import SHIPPED_EXPORTS, exported_graphs, shipped_archive
 
     model = build_model("t", mine=False)
     load_checkpoint(model, bundled_checkpoint("t"))
     exported = exported_graphs(model, "openvino")
     shutil.rmtree(SHIPPED_EXPORTS, ignore_errors=True)
-    target = SHIPPED_EXPORTS / cache_folder(model).name / "openvino"
-    shutil.copytree(exported.directory, target)
-    size = sum(p.stat().st_size for p in target.iterdir())
-    print(f"{target}: {size / 1e6:.1f} MB")
+    target = shipped_archive(exported.directory)
+    target.parent.mkdir(parents=True)
+    with tarfile.open(target, "w:xz", preset=9) as tar:   # under 20 MB, where the default is not
+        for path in sorted(exported.directory.iterdir()):
+            tar.add(path, arcname=path.name)
+    print(f"{target}: {target.stat().st_size / 1e6:.1f} MB")
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tarfile
 import tempfile
 import threading
 import time
@@ -68,31 +69,35 @@ def _remove_stale_partials(directory: pathlib.Path) -> None:
 
 
 # Exports shipped with the package, by the fingerprint of their weights: the bundled model's default path,
-# so that its first start needs no export (``tools/ship_traced_graphs.py`` makes them).
+# so that its first start needs no export (``tools/ship_traced_graphs.py`` makes them). Each is one
+# xz-compressed tar of the export folder: its weights came from fp16, so they compress to about half.
 SHIPPED_EXPORTS = pathlib.Path(__file__).resolve().parent.parent / "assets" / "exports"
 
 
-def _install_shipped(directory: pathlib.Path) -> None:
-    """Copy the package's own intact export for ``directory`` (``<cache>/<fingerprint>/<kind>``), if it
-    ships one, into place."""
-    shipped = SHIPPED_EXPORTS / directory.parent.name / directory.name
-    if not shipped.is_dir() or export_damage(shipped) is not None:
-        return
+def shipped_archive(directory: pathlib.Path) -> pathlib.Path:
+    """Where the package's own export for ``directory`` (``<cache>/<fingerprint>/<kind>``) would be."""
+    return SHIPPED_EXPORTS / directory.parent.name / f"{directory.name}.tar.xz"
+
+
+def _install_shipped(directory: pathlib.Path) -> bool:
+    """Unpack the package's own export for ``directory`` into place; False where it ships none."""
+    archive = shipped_archive(directory)
+    if not archive.is_file():
+        return False
     directory.parent.mkdir(parents=True, exist_ok=True)
     partial = pathlib.Path(tempfile.mkdtemp(prefix=f".{directory.name}-", dir=directory.parent))
     try:
-        shutil.copytree(shipped, partial, dirs_exist_ok=True)
+        with tarfile.open(archive, "r:xz") as tar:
+            tar.extractall(partial, filter="data")
         with contextlib.suppress(OSError):   # another process installed it first
             os.rename(partial, directory)
     finally:
         shutil.rmtree(partial, ignore_errors=True)
+    return True
 
 
 def _read_export(directory: pathlib.Path, kind):
-    """The export in ``directory`` (installed from the package's own where it ships one); FileNotFoundError
-    where there is none, or a damaged one (removed)."""
-    if not directory.exists():
-        _install_shipped(directory)
+    """The export in ``directory``; FileNotFoundError where there is none, or a damaged one (removed)."""
     exported = kind.read(directory)
     damage = export_damage(directory)
     if damage is not None:
@@ -103,6 +108,18 @@ def _read_export(directory: pathlib.Path, kind):
         shutil.rmtree(doomed, ignore_errors=True)
         raise FileNotFoundError(f"the cached export was damaged and is removed: {damage}")
     return exported
+
+
+def _cached_or_shipped(directory: pathlib.Path, kind):
+    """The cached export in ``directory``, else the package's own unpacked there (about a second for the
+    bundled model's: a caller that must not wait asks ``cache_problem`` first); FileNotFoundError where
+    there is neither."""
+    try:
+        return _read_export(directory, kind)
+    except FileNotFoundError:
+        if not _install_shipped(directory):
+            raise
+    return _read_export(directory, kind)
 
 
 def _failure(returncode: int, log: pathlib.Path) -> str:
@@ -154,7 +171,7 @@ def _export_once(directory: pathlib.Path, kind, step: str, source, cancel: threa
     so processes exporting at once (a node and a test, two nodes) never see or write a half-finished
     export, and a damaged one is found and made again."""
     try:
-        return _read_export(directory, kind)
+        return _cached_or_shipped(directory, kind)
     except FileNotFoundError:
         pass
     directory.parent.mkdir(parents=True, exist_ok=True)
@@ -213,7 +230,8 @@ def _reader(kind: str):
 
 def cache_problem(model: DPTracker, kind: str, cache_dir: str | os.PathLike | None = None) -> str | None:
     """Why using the graphs of ``kind`` for ``model`` needs an export first (none yet, or a damaged
-    one, which this removes), or None when they are exported and intact."""
+    one, which this removes; also where the package ships them, still to be unpacked), or None when they
+    are in the cache and intact."""
     try:
         _read_export(cache_folder(model, cache_dir) / kind, _reader(kind))
     except FileNotFoundError as missing:
@@ -233,7 +251,7 @@ def exported_graphs(model: DPTracker, kind: str, cache_dir: str | os.PathLike | 
     running export (``ExportCancelled``)."""
     root = cache_folder(model, cache_dir)
     with contextlib.suppress(FileNotFoundError):   # the earlier steps' exports are needed only to make it
-        return _read_export(root / kind, _reader(kind))
+        return _cached_or_shipped(root / kind, _reader(kind))
     if kind in SEGMENTED_KINDS:
         segments = _export_once(root / "segments-onnx", _reader(kind), "segments-onnx", model, cancel)
         return _export_once(root / kind, _reader(kind), kind, segments, cancel)
