@@ -138,14 +138,25 @@ class GroundStation(Node):
                 raise Failure(f"{self.target} refused {setting}: {result.reason}")
             print(f"set {setting}", flush=True)
 
-    def image_topic(self) -> str:
-        """The camera topic the node subscribes to (its ``image``, after remapping), from the ROS graph."""
+    def image_topic(self, timeout: float) -> str:
+        """The camera topic the node subscribes to (its ``image``, after remapping), from the ROS graph.
+
+        Its services answering does not mean its subscriptions have been discovered yet, so this waits
+        for the graph to show the node with an image subscription.
+        """
         namespace, name = self.target.rsplit("/", 1)
-        topics = self.get_subscriber_names_and_types_by_node(name, namespace or "/")
-        for topic, types in topics:
-            if IMAGE_TYPE in types:
-                return topic
-        raise Failure(f"{self.target} subscribes to no image topic (is it active?)")
+        namespace = namespace or "/"
+        found: list[str] = []
+
+        def subscribed_image_topic() -> bool:
+            if (name, namespace) not in self.get_node_names_and_namespaces():
+                return False
+            topics = self.get_subscriber_names_and_types_by_node(name, namespace)
+            found.extend(topic for topic, types in topics if IMAGE_TYPE in types)
+            return bool(found)
+        self.spin_until(subscribed_image_topic, timeout,
+                        f"{self.target} to subscribe to an image topic (is it active?)")
+        return found[0]
 
     def frame_the_node_has(self, topic: str, timeout: float) -> Image:
         """A frame from ``topic`` that the node has received too: one whose stamp is on a Track."""
@@ -176,7 +187,7 @@ def run(station: GroundStation, args) -> None:
         station.set_parameters(args.set, args.timeout)
     if args.tracks <= 0:
         return
-    topic = args.image_topic or station.image_topic()
+    topic = args.image_topic or station.image_topic(args.timeout)
     frame = station.frame_the_node_has(topic, args.timeout)
     stamp = frame.header.stamp
     box = args.box or [frame.width * 3 / 8, frame.height * 3 / 8, frame.width / 4, frame.height / 4]
