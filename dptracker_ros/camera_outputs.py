@@ -8,7 +8,8 @@ Track the node publishes, publishes with the image's header:
   (``camera_geometry.direction``; /diagnostics says why when not);
 - ``~/target_offset`` (PointStamped): the box centre from the principal point in half image sizes,
   while TRACKING (the image centre stands in for the principal point without a calibration);
-- ``~/markers`` (ImageMarker): the box as a closed line strip while TRACKING or LOST, and a REMOVE of
+- ``~/markers`` (ImageMarker): the box as a closed line strip while TRACKING (green) or LOST (orange;
+  magenta while re-detection searches the whole frame), and a REMOVE of
   the last track's marker at the first IDLE frame after it.
 
 Nothing is published towards a LOST or IDLE target, so a controller on these topics cannot act on a
@@ -36,6 +37,7 @@ MARKER_LIFETIME = Duration(sec=0, nanosec=500_000_000)   # a box vanishes soon a
 MARKER_LINE_PX = 2.0
 MARKER_COLORS = {Track.STATE_TRACKING: ColorRGBA(r=0.0, g=0.86, b=0.0, a=1.0),   # as ~/debug_image draws
                  Track.STATE_LOST: ColorRGBA(r=1.0, g=0.55, b=0.0, a=1.0)}
+SEARCHING_COLOR = ColorRGBA(r=0.9, g=0.0, b=0.9, a=1.0)   # LOST, re-detection searching the whole frame
 TYPES = {"direction": "geometry_msgs/msg/Vector3Stamped", "offset": "geometry_msgs/msg/PointStamped",
          "markers": "visualization_msgs/msg/ImageMarker"}
 
@@ -49,10 +51,11 @@ def camera_info_topic(node, image_topic: str) -> str:
 
 
 def box_marker(track: Track) -> ImageMarker:
-    """The box of ``track`` as a closed LINE_STRIP in image pixels, coloured by its state."""
+    """The box of ``track`` as a closed LINE_STRIP in image pixels, coloured by its state (magenta while
+    re-detection searches: the box is the last one, not where the target is)."""
     x0, y0 = track.x, track.y
     x1, y1 = x0 + track.width, y0 + track.height
-    color = MARKER_COLORS[track.state]
+    color = SEARCHING_COLOR if track.searching else MARKER_COLORS[track.state]
     return ImageMarker(header=track.header, ns=MARKER_NS, id=track.track_id, type=ImageMarker.LINE_STRIP,
                        action=ImageMarker.ADD, scale=MARKER_LINE_PX, outline_color=color, lifetime=MARKER_LIFETIME,
                        points=[Point(x=float(x), y=float(y)) for x, y in

@@ -63,7 +63,9 @@ class TrackOutput:
     track_id: int          # 0: no track (IDLE)
     state: TrackState
     box: tuple[float, float, float, float]
-    score: float
+    score: float              # the network's peak score
+    confidence: float = 1.0   # what the state follows (the tracker's TrackResult.confidence)
+    searching: bool = False   # LOST, with re-detection searching the whole frame
 
 
 @dataclasses.dataclass(frozen=True)
@@ -135,6 +137,9 @@ class TrackingCore:
         self._track_id = 0            # of the running track; 0: none
         self._last_track_id = 0
         self._last_state = TrackState.IDLE
+        self._searching = False                  # the last frame's: LOST with re-detection searching
+        self._lost_since = 0.0                   # monotonic time the track last turned LOST
+        self._last_reacquired: tuple[float, str] | None = None   # when, and the message
         self._last_error: tuple[float, str] | None = None
         self._logged_at: dict[str, float] = {}
         self._counters = collections.Counter()   # time_base_resets, frames_out_of_order, worker_errors, ...
@@ -273,9 +278,12 @@ class TrackingCore:
         summary = self.stats.summary()
         with self._cond:
             track_id, last_state, last_error = self._track_id, self._last_state, self._last_error
+            searching, reacquired = self._searching and track_id, self._last_reacquired
             counters = dict(self._counters)
         state = last_state if track_id else TrackState.IDLE
-        level, messages = OK, [state.name.lower()]
+        level, messages = OK, [state.name.lower() + (", searching the whole frame" if searching else "")]
+        if state == TrackState.TRACKING and reacquired and time.monotonic() - reacquired[0] < INPUT_ERROR_HOLD_S:
+            messages.append(reacquired[1])
         if last_error and time.monotonic() - last_error[0] < INPUT_ERROR_HOLD_S:
             level = ERROR
             messages.append(last_error[1])
@@ -284,10 +292,10 @@ class TrackingCore:
         if self._path_error is not None:
             level = max(level, WARN)
             messages.append(self._path_error)
-        values = {"state": state.name, "track_id": track_id, **summary,
+        values = {"state": state.name, "track_id": track_id, "searching": bool(searching), **summary,
                   **{name: counters.get(name, 0) for name in
-                     ("frames_out_of_order", "time_base_resets", "ground_truth_ignored", "worker_errors",
-                      "worker_restarts")}}
+                     ("reacquisitions", "frames_out_of_order", "time_base_resets", "ground_truth_ignored",
+                      "worker_errors", "worker_restarts")}}
         if last_error:
             values["last_error"] = last_error[1]
         return Health(level, "; ".join(messages), values)
@@ -444,13 +452,28 @@ class TrackingCore:
             self.stats.frame_rejected()
             return
         inference_s = time.perf_counter() - started
+        found_again = None
         with self._cond:
-            self._last_state = result.state
+            if self._last_state == TrackState.LOST and result.state == TrackState.TRACKING:
+                found_again = self._reacquired(track_id)
+            elif self._last_state != TrackState.LOST and result.state == TrackState.LOST:
+                self._lost_since = time.monotonic()
+            self._last_state, self._searching = result.state, bool(getattr(result, "searching", False))
+        if found_again is not None:
+            self._log(INFO, found_again)
         stages = {"decode": decode_s}
         if (timing := getattr(self.tracker, "timing", None)) is not None:
             stages.update(crop=timing.crop_s, network=timing.network_s, box=timing.box_s)
-        self._publish(frame, converted, TrackOutput(track_id, result.state, tuple(result.box), result.score),
+        self._publish(frame, converted, TrackOutput(track_id, result.state, tuple(result.box), result.score,
+                                                    getattr(result, "confidence", result.score), self._searching),
                       settings, inference_s, waited_s, stages)
+
+    def _reacquired(self, track_id: int) -> str:
+        """A LOST track is TRACKING again (under self._cond): counted, kept for the health; the message."""
+        now = time.monotonic()
+        self._counters["reacquisitions"] += 1
+        self._last_reacquired = (now, f"target {track_id} found again after {now - self._lost_since:.1f} s lost")
+        return self._last_reacquired[1]
 
     def _publish(self, frame: ReceivedFrame, converted, output: TrackOutput, settings: Settings,
                  inference_s: float | None, waited_s: float | None, stages: dict[str, float] | None = None) -> None:

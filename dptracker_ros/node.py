@@ -15,6 +15,7 @@ no ROS. Callbacks only hand messages to it; the worker publishes through the
 """
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import fnmatch
 import re
@@ -43,7 +44,8 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_srvs.srv import Trigger
 
 from dptracker_core.assets import bundled_checkpoint
-from dptracker_core.tracker import ConfidenceConfig, Tracker, set_torch_threads
+from dptracker_core.tracker import (ConfidenceConfig, Tracker, set_torch_threads, stored_tracker_settings,
+                                    with_redetection)
 from dptracker_core.tracker.paths import inference_threads
 from dptracker_interfaces.msg import Track, TrackError
 from dptracker_interfaces.srv import InitTrack
@@ -107,7 +109,8 @@ def draw_track(image, color: str, track: Track):
         top_left = (round(track.x), round(track.y))
         bottom_right = (round(track.x + track.width), round(track.y + track.height))
         cv2.rectangle(canvas, top_left, bottom_right, drawn, 2)
-    label = f"{STATE_NAMES[track.state]} id {track.track_id} score {track.score:.2f}"
+    state = "SEARCHING" if track.searching else STATE_NAMES[track.state]
+    label = f"{state} id {track.track_id} confidence {track.confidence:.2f}"
     cv2.putText(canvas, label, (8, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (255, 255, 255), 2, cv2.LINE_AA)
     return canvas
 
@@ -180,6 +183,7 @@ class TrackerNode(LifecycleNode):
         self.add_post_set_parameters_callback(self._on_parameters_set)
 
         self.image_topic = self.resolve_topic_name(IMAGE_TOPIC)
+        self._stored_confidence = ConfidenceConfig()   # the checkpoint's, once configured
         # As image_transport names it: relative to the (remapped) image topic.
         self.compressed_topic = self.image_topic.rstrip("/") + "/compressed"
         self.camera_info_topic = camera_info_topic(self, self.image_topic)
@@ -247,9 +251,9 @@ class TrackerNode(LifecycleNode):
 
     def _settings(self) -> core.Settings:
         return core.Settings(
-            confidence=ConfidenceConfig(lost_score=self._params["score_threshold"],
-                                        found_score=self._params["found_score_threshold"],
-                                        lost_frames=self._params["lost_frames"]),
+            confidence=dataclasses.replace(self._stored_confidence, lost_score=self._params["score_threshold"],
+                                           found_score=self._params["found_score_threshold"],
+                                           lost_frames=self._params["lost_frames"]),
             cle_threshold=self._params["cle_threshold"], publish_debug_image=self._params["publish_debug_image"])
 
     def _check_undeclared_parameters(self, parameter_list) -> None:
@@ -296,9 +300,15 @@ class TrackerNode(LifecycleNode):
         # The node owns its process: torch's process-wide threads are set here, once (also for the
         # torch path that tracks while the chosen path's graphs are exported).
         set_torch_threads(inference_threads(params["num_threads"], "torch"))
+        settings = stored_tracker_settings(checkpoint)
+        if params["redetection"] != "stored":
+            settings = with_redetection(settings, params["redetection"] == "on")
+        # The thresholds are the node's parameters; the on-target model is the checkpoint's.
+        self._stored_confidence = settings.confidence
         tracker = Tracker.from_checkpoint(
             checkpoint, variant=params["variant"], backend=params["backend"], device=params["device"],
-            precision=params["precision"], num_threads=params["num_threads"], export_in_background=True)
+            precision=params["precision"], num_threads=params["num_threads"], settings=settings,
+            export_in_background=True)
         self.get_logger().info(f"loaded {checkpoint} (DPTracker-{params['variant'].upper()} on {params['device']}); "
                                f"inference path {tracker.path}: {tracker.path.reason}")
         self.track_publisher = self.create_lifecycle_publisher(Track, "~/track", TRACK_QOS)
@@ -537,7 +547,7 @@ class TrackerNode(LifecycleNode):
     def publish_track(self, frame: core.ReceivedFrame, image, color: str, output: core.TrackOutput,
                       settings: core.Settings) -> None:
         track = Track(header=frame.msg.header, track_id=output.track_id, state=int(output.state),
-                      score=float(output.score))
+                      score=float(output.score), confidence=float(output.confidence), searching=output.searching)
         track.x, track.y, track.width, track.height = (float(v) for v in output.box)
         self.track_publisher.publish(track)
         if self.recorder is not None:

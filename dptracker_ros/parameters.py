@@ -57,11 +57,15 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("num_threads", "auto", "inference threads: a positive integer, or auto = every usable CPU "
                   "up to 2, one left to ROS beyond (torch: one left whenever there are 2 or more)",
                   dynamic_typing=True),
-    ParameterSpec("score_threshold", 0.25, "state becomes LOST after lost_frames consecutive frames scoring "
-                  "below this", read_only=False, value_range=(0.0, 1.0)),
-    ParameterSpec("found_score_threshold", 0.4, "state becomes TRACKING again at the first frame scoring at "
-                  "least this", read_only=False, value_range=(0.0, 1.0)),
-    ParameterSpec("lost_frames", 3, "consecutive low-score frames before LOST", read_only=False,
+    ParameterSpec("score_threshold", 0.25, "state becomes LOST after lost_frames consecutive frames whose "
+                  "confidence is below this (the checkpoint's on-target confidence, else the peak score)", read_only=False, value_range=(0.0, 1.0)),
+    ParameterSpec("found_score_threshold", 0.4, "state becomes TRACKING again at the first frame whose "
+                  "confidence is at least this (a re-detection candidate must reach it too)", read_only=False, value_range=(0.0, 1.0)),
+    ParameterSpec("redetection", "stored", "while LOST, search the whole frame for the target and take it back "
+                  "once the network confirms it (dptracker_core.tracker.redetection); stored: as the checkpoint's "
+                  "settings say (on for the bundled model, off for the official checkpoints)",
+                  choices=("stored", "on", "off")),
+    ParameterSpec("lost_frames", 3, "consecutive low-confidence frames before LOST", read_only=False,
                   value_range=(1, 10000)),
     ParameterSpec("cle_threshold", 20.0, "a frame is a success when its centre location error is at most "
                   "this many pixels (20 px, as in the paper)", read_only=False, value_range=(0.0, 10000.0)),

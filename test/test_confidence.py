@@ -7,7 +7,7 @@ import pytest
 
 from dptracker_core.eval.confidence import confidence_auc, confidence_frames, on_target, roc_auc
 from dptracker_core.eval.datasets import read_benchmark
-from dptracker_core.eval.results import score_path, time_path
+from dptracker_core.eval.results import frames_path, read_frames, time_path
 from dptracker_core.eval.runner import save_sequence_result, track_sequence
 
 from fixtures.eval.synthetic_benchmark import drifting_boxes, write_uav_benchmark
@@ -61,7 +61,7 @@ def test_scores_are_saved_beside_the_boxes_and_read_back(tmp_path):
     results = tmp_path / "scored"
     results.mkdir()
     save_sequence_result(results, "car1", *track_sequence(ScoredTracker(), sequences[0]))
-    saved = np.loadtxt(score_path(results, "car1"))
+    saved = read_frames(results, "car1")["score"]
     assert np.isnan(saved[0]) and saved[1:].tolist() == [0.9, 0.9, 0.2, 0.2]
     scores, hits = confidence_frames(sequences, results)
     assert scores.tolist() == [0.9, 0.9, 0.2, 0.2] and hits.tolist() == [True, True, False, False]
@@ -70,5 +70,5 @@ def test_scores_are_saved_beside_the_boxes_and_read_back(tmp_path):
     unscored = tmp_path / "unscored"
     unscored.mkdir()
     save_sequence_result(unscored, "car1", *track_sequence(UnscoredTracker(), sequences[0]))
-    assert time_path(unscored, "car1").exists() and not score_path(unscored, "car1").exists()
+    assert time_path(unscored, "car1").exists() and not frames_path(unscored, "car1").exists()
     assert np.isnan(confidence_auc(sequences, unscored))

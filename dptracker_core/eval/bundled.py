@@ -215,6 +215,7 @@ def paired_difference(metrics: dict, reference: str, other: str) -> tuple[float,
 
 
 def per_sequence_table(set_name: str, metrics: dict, confidence_aucs: dict | None = None) -> str:
+    """Success per sequence and tracker; ``confidence_aucs``: {column: {tracker: ROC AUC}} rows."""
     trackers = list(metrics)
     names = sorted(next(iter(metrics.values()))["per_sequence"])
     lines = [f"| {set_name} sequence | " + " | ".join(trackers) + " |", "|---|" + "---:|" * len(trackers)]
@@ -223,9 +224,9 @@ def per_sequence_table(set_name: str, metrics: dict, confidence_aucs: dict | Non
         lines.append(f"| {name} | " + " | ".join(f"{v:.1f}" for v in row) + " |")
     lines.append("| **mean AUC / prec@20** | " + " | ".join(
         f"**{metrics[t]['success']:.1f}** / {metrics[t]['precision']:.1f}" for t in trackers) + " |")
-    if confidence_aucs:   # trackers without scores (the baselines) have none
-        lines.append("| **confidence ROC AUC** | " + " | ".join(
-            f"{value:.3f}" if np.isfinite(value) else "–" for value in (confidence_aucs.get(t, np.nan) for t in trackers))
+    for column, aucs in (confidence_aucs or {}).items():   # trackers without scores (the baselines) have none
+        lines.append(f"| **{column} ROC AUC** | " + " | ".join(
+            f"{value:.3f}" if np.isfinite(value) else "–" for value in (aucs.get(t, np.nan) for t in trackers))
             + " |")
     if len(trackers) > 1:
         differences = (paired_difference(metrics, trackers[0], t) for t in trackers[1:])
@@ -285,6 +286,9 @@ def main(argv=None) -> int:
     parser.add_argument("--tracker", nargs="*", default=(), metavar="FIELD=VALUE",
                         help="flat tracker settings (dptracker_core.tracker.tracker_settings_from_flat) over the "
                              "checkpoint's stored ones, e.g. size_update_rate=0.5")
+    parser.add_argument("--also", nargs="*", default=(), metavar="FIELD=VALUE",
+                        help="also run each checkpoint with these flat settings on top of --tracker's, in the same run "
+                             "(e.g. redetection=true beside the stored settings)")
     parser.add_argument("--size-study", action="store_true",
                         help="also measure how far each checkpoint's box size follows the search crop "
                              "(dptracker_core.eval.size_study; size_update_rate 1)")
@@ -302,11 +306,14 @@ def main(argv=None) -> int:
 
     from .confidence import confidence_auc
     from .datasets import read_benchmark
+    from .reacquisition import reacquisition_table
     from .report import markdown_table, write_report
     from .runner import CheckpointTrackerFactory, run_benchmark
     from .size_study import size_study_table, study_sizes
 
     settings = tuple((key, yaml.safe_load(value)) for key, value in (item.split("=", 1) for item in args.tracker))
+    also = tuple((key, yaml.safe_load(value)) for key, value in (item.split("=", 1) for item in args.also))
+    runs = [settings, (*settings, *also)] if also else [settings]
     sets = VALIDATION_SETS if args.validation else HELD_OUT_SETS
     if unknown := sorted(set(args.sets or ()) - set(sets)):
         parser.error(f"--sets: no set {', '.join(unknown)} in this run; it has {', '.join(sets)}")
@@ -320,9 +327,10 @@ def main(argv=None) -> int:
         results = args.work / "results" / set_name
         folders = []
         for name, checkpoint in models.items():
-            folders.append(results / result_name(name, settings))
-            run_benchmark(sequences, CheckpointTrackerFactory(checkpoint, "t", tracker_settings=settings), folders[-1], args.workers,
-                          description=f"{set_name} {folders[-1].name}")
+            for run in runs:
+                folders.append(results / result_name(name, run))
+                run_benchmark(sequences, CheckpointTrackerFactory(checkpoint, "t", tracker_settings=run), folders[-1],
+                              args.workers, description=f"{set_name} {folders[-1].name}")
         if args.gate:
             gated_checkpoint = next(iter(models.values()))
             for path in ("torch:fp32", *args.gate):
@@ -345,8 +353,11 @@ def main(argv=None) -> int:
         metrics = write_report(set_name, sequences, folders, args.work / "report" / set_name)
         set_metrics[set_name] = metrics
         print(markdown_table([metrics]), end="")
-        summary.append(per_sequence_table(set_name, metrics,
-                                          {folder.name: confidence_auc(sequences, folder) for folder in folders}))
+        summary.append(per_sequence_table(set_name, metrics, {
+            column: {folder.name: confidence_auc(sequences, folder, column) for folder in folders}
+            for column in ("score", "confidence")}))
+        if set_name in ON_REQUEST_SETS:
+            summary.append(reacquisition_table(set_name, sequences, folders))
     if args.gate:
         from ..tracker.paths import gate_path
 

@@ -1,7 +1,7 @@
 """The tracker's confidence as a classifier of its own boxes.
 
-Per frame, the peak score (``Tracker.track``'s ``score``, saved by the runner as ``<seq>_score.txt``)
-against whether the box is on the target: **on target** is IoU >= ON_TARGET_IOU with a valid
+Per frame, the peak score or the confidence (``Tracker.track``'s ``score`` and ``confidence``, saved by
+the runner in ``<seq>_frames.txt``) against whether the box is on the target: **on target** is IoU >= ON_TARGET_IOU with a valid
 ground-truth box; **off target** is a lower IoU, or the target absent (ground truth of no size or NaN,
 as metrics.py has it), whatever the tracker reports. The first frame (initialisation, no score) is left
 out; the frames of a set's sequences are pooled, each weighing the same.
@@ -12,7 +12,7 @@ import numpy as np
 
 from ..box_files import read_boxes
 from ..geometry import overlap_ratio
-from .results import ResultFileError, result_path, score_path
+from .results import ResultFileError, frames_path, read_frames, result_path
 
 ON_TARGET_IOU = 0.3
 
@@ -40,25 +40,26 @@ def on_target(ground_truth, boxes) -> np.ndarray:
     return hits
 
 
-def confidence_frames(sequences, results_dir) -> tuple[np.ndarray, np.ndarray]:
-    """Pooled ``(scores, on_target)`` of every frame but the first of the sequences with a score file."""
-    scores, hits = [], []
+def confidence_frames(sequences, results_dir, column: str = "score") -> tuple[np.ndarray, np.ndarray]:
+    """Pooled ``(values of column, on_target)`` of every frame but the first of the sequences with a frame
+    record (``results.read_frames``)."""
+    values, hits = [], []
     for sequence in sequences:
-        path = score_path(results_dir, sequence.name)
-        if not path.exists():
+        frames = read_frames(results_dir, sequence.name)
+        if frames is None:
             continue
-        sequence_scores = np.loadtxt(path, ndmin=1)
         boxes = read_boxes(result_path(results_dir, sequence.name))
-        if not len(sequence_scores) == len(boxes) == len(sequence):
-            raise ResultFileError(f"{path}: {len(sequence_scores)} scores and {len(boxes)} boxes "
-                                  f"for {len(sequence)} frames")
-        scores.append(sequence_scores[1:])
+        if not len(frames[column]) == len(boxes) == len(sequence):
+            raise ResultFileError(f"{frames_path(results_dir, sequence.name)}: {len(frames[column])} frames and "
+                                  f"{len(boxes)} boxes for {len(sequence)} frames")
+        values.append(frames[column][1:])
         hits.append(on_target(sequence.ground_truth, boxes)[1:])
-    if not scores:
+    if not values:
         return np.zeros(0), np.zeros(0, bool)
-    return np.concatenate(scores), np.concatenate(hits)
+    return np.concatenate(values), np.concatenate(hits)
 
 
-def confidence_auc(sequences, results_dir) -> float:
-    """ROC AUC of the peak score as a classifier of on-target frames over ``sequences``; NaN without scores."""
-    return roc_auc(*confidence_frames(sequences, results_dir))
+def confidence_auc(sequences, results_dir, column: str = "score") -> float:
+    """ROC AUC of ``column`` (the peak score, or the ``confidence`` the state follows) as a classifier of
+    on-target frames over ``sequences``; NaN without frame records."""
+    return roc_auc(*confidence_frames(sequences, results_dir, column))

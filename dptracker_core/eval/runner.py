@@ -22,7 +22,8 @@ from tqdm import tqdm
 from ..box_files import write_boxes
 from ..environment import spawned_child_ended
 from ..images import read_rgb
-from .results import is_complete, result_path, score_path, time_path
+from ..tracker.confidence import FEATURE_NAMES
+from .results import FRAME_COLUMNS, frames_path, is_complete, result_path, time_path
 
 
 @dataclass(frozen=True)
@@ -45,23 +46,33 @@ class CheckpointTrackerFactory:
                                        device=self.device, precision=self.precision, settings=settings)
 
 
+def _frame_record(result) -> list[float]:
+    """One ``FRAME_COLUMNS`` row of a result: NaN where a tracker's results have no such field."""
+    features = tuple(getattr(result, "features", ()))
+    state = getattr(result, "state", None)
+    return [float(getattr(result, "score", np.nan)), float(getattr(result, "confidence", np.nan)),
+            np.nan if state is None else float(state), float(getattr(result, "searching", np.nan)),
+            *(features if len(features) == len(FEATURE_NAMES) else [np.nan] * len(FEATURE_NAMES))]
+
+
 def track_sequence(tracker, sequence):
-    """Boxes ``(N, 4)``, per-frame tracker seconds ``(N,)`` (image loading excluded) and peak scores
-    ``(N,)``: NaN for the initialisation frame and for a tracker whose results have none (the baselines)."""
-    boxes, seconds, scores = [], [], []
+    """Boxes ``(N, 4)``, per-frame tracker seconds ``(N,)`` (image loading excluded) and per-frame records
+    ``(N, len(FRAME_COLUMNS))``: peak score, confidence, state, searching and the confidence's evidence, NaN
+    for the initialisation frame and where a tracker's results have none (the baselines)."""
+    boxes, seconds, records = [], [], []
     for index, frame_path in enumerate(sequence.frame_paths):
         image = read_rgb(frame_path)
         start = time.perf_counter()
         if index == 0:
-            box, score = tuple(float(v) for v in sequence.ground_truth[0]), np.nan
+            box, record = tuple(float(v) for v in sequence.ground_truth[0]), [np.nan] * len(FRAME_COLUMNS)
             tracker.initialize(image, box)
         else:
             result = tracker.track(image)
-            box, score = result.box, getattr(result, "score", np.nan)
+            box, record = result.box, _frame_record(result)
         seconds.append(time.perf_counter() - start)
         boxes.append(box)
-        scores.append(score)
-    return np.asarray(boxes, dtype=np.float64), np.asarray(seconds), np.asarray(scores, dtype=np.float64)
+        records.append(record)
+    return np.asarray(boxes, dtype=np.float64), np.asarray(seconds), np.asarray(records, dtype=np.float64)
 
 
 def _write_atomically(path, write):
@@ -70,12 +81,13 @@ def _write_atomically(path, write):
     os.replace(partial, path)
 
 
-def save_sequence_result(results_dir, sequence_name, boxes, seconds, scores):
+def save_sequence_result(results_dir, sequence_name, boxes, seconds, records):
     # The box file goes last: its presence with a full line count marks the sequence as done.
     _write_atomically(time_path(results_dir, sequence_name),
                       lambda path: np.savetxt(path, seconds, fmt="%.6f"))
-    if not np.isnan(scores).all():
-        _write_atomically(score_path(results_dir, sequence_name), lambda path: np.savetxt(path, scores, fmt="%.6f"))
+    if not np.isnan(records[:, 0]).all():
+        _write_atomically(frames_path(results_dir, sequence_name),
+                          lambda path: np.savetxt(path, records, fmt="%.6g", header=" ".join(FRAME_COLUMNS)))
     _write_atomically(result_path(results_dir, sequence_name), lambda path: write_boxes(path, boxes))
 
 

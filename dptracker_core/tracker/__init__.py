@@ -1,5 +1,7 @@
 """The DPTracker per-frame tracker, its stages and its inference backends."""
 from .backends import InferenceBackend, TorchBackend
+from .confidence import FEATURE_NAMES, OnTargetModel
+from .redetection import RedetectionConfig
 from .stages import AppearanceConfig, SizeUpdateConfig, Stage
 from .tracker import (
     ConfidenceConfig,
@@ -14,13 +16,17 @@ from .tracker import (
     set_torch_threads,
     stored_tracker_settings,
     tracker_settings_from_flat,
+    with_redetection,
 )
 
 __all__ = [
     "AppearanceConfig",
     "ConfidenceConfig",
+    "FEATURE_NAMES",
     "InferenceBackend",
+    "OnTargetModel",
     "PreparedBackend",
+    "RedetectionConfig",
     "SizeUpdateConfig",
     "Stage",
     "TorchBackend",
@@ -34,4 +40,5 @@ __all__ = [
     "set_torch_threads",
     "stored_tracker_settings",
     "tracker_settings_from_flat",
+    "with_redetection",
 ]

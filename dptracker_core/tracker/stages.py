@@ -1,12 +1,13 @@
 """The stages a tracker may run on top of the official procedure; none is part of the official tracker.
 
-``Tracker.track`` calls every stage, in the settings' order, at three points of each frame:
+``Tracker.track`` calls every stage, in the settings' order, at four points of each frame:
+``choose_search`` on where to search (before the crop: re-detection searches elsewhere while LOST),
 ``adjust_window`` on the window that picks the score map's peak (before the network),
 ``adjust_box`` on the network's box mapped back to the image, and ``constrain_box`` once every stage
 has adjusted the box (before the official clipping). A bound therefore holds whatever the stages
 before it did, and each hook is one call per stage and frame.
 
-A stage is written as its frozen config (``SizeUpdateConfig``, ``AppearanceConfig``), whose
+A stage is written as its frozen config (``SizeUpdateConfig``, ``AppearanceConfig``, ``redetection.RedetectionConfig``), whose
 ``new_stage()`` makes the stage that keeps one track's state. A config that would change nothing is
 refused: leave the stage out instead.
 """
@@ -48,6 +49,15 @@ class Stage:
     def constrain_box(self, box: list[float], search: Search) -> list[float]:
         """The box once every stage has adjusted it."""
         return box
+
+    def choose_search(self, image: np.ndarray, box: Sequence[float], lost: bool) -> Sequence[float] | None:
+        """Before the crop: a box to search around this frame instead of the track's ``box`` (None: around
+        ``box``, as the official tracker). The first stage that names one has it verified."""
+        return None
+
+    def verified(self, accepted: bool) -> None:
+        """After the network, to the stage whose ``choose_search`` chose this frame's search: whether
+        its box was taken (the on-target confidence reached the found threshold)."""
 
 
 class StageConfig(Protocol):

@@ -32,6 +32,8 @@ from .backends import InferenceBackend, TorchBackend
 from .paths import AUTO, InferencePath, choose_path, inference_threads
 from .postprocess import clip_box, hann_window, map_box_back
 from .registry import cache_folder, cache_problem, create_backend, graph_kind
+from .confidence import OnTargetModel, TargetEvidence
+from .redetection import RedetectionConfig
 from .stages import AppearanceConfig, Search, SizeUpdateConfig, StageConfig
 
 
@@ -69,12 +71,15 @@ class TrackerConfig:
 
 @dataclasses.dataclass(frozen=True)
 class ConfidenceConfig:
-    """The confidence state: LOST after ``lost_frames`` frames below ``lost_score``, TRACKING again at
-    the first frame scoring at least ``found_score`` (hysteresis)."""
+    """The confidence state: LOST after ``lost_frames`` frames whose confidence is below ``lost_score``,
+    TRACKING again at the first frame whose confidence is at least ``found_score`` (hysteresis). The
+    confidence is ``on_target``'s probability that the box is on the target (``confidence.OnTargetModel``)
+    where there is one, else the official peak score."""
 
     lost_score: float = 0.25
     found_score: float = 0.4
     lost_frames: int = 3
+    on_target: OnTargetModel | None = None
 
     def __post_init__(self):
         if self.lost_score > self.found_score:
@@ -128,8 +133,13 @@ _FLAT_NEEDS = {"recovery_factor": "recovery", "template_update_score": "template
                "appearance_scale_margin": "appearance_scale_step",
                "appearance_centre_min_match": "appearance_centre_rate"}
 _CORE_NAMES = tuple(field.name for field in dataclasses.fields(TrackerConfig))
-_CONFIDENCE_NAMES = tuple(field.name for field in dataclasses.fields(ConfidenceConfig))
-FLAT_NAMES = (*_CORE_NAMES, *_CONFIDENCE_NAMES, *_SIZE_UPDATE_NAMES, *_APPEARANCE_NAMES, *REMOVED_OPTIONS)
+_CONFIDENCE_NAMES = ("lost_score", "found_score", "lost_frames")
+# ConfidenceConfig.on_target's, flat: its weights (a list, one per confidence.FEATURE_NAMES) and bias.
+_ON_TARGET_NAMES = ("on_target_weights", "on_target_bias")
+# The Redetection stage: on where "redetection" is true, with these of its fields.
+_REDETECTION_NAMES = {f"redetection_{field.name}": field.name for field in dataclasses.fields(RedetectionConfig)}
+FLAT_NAMES = (*_CORE_NAMES, *_CONFIDENCE_NAMES, *_ON_TARGET_NAMES, *_SIZE_UPDATE_NAMES, *_APPEARANCE_NAMES,
+              "redetection", *_REDETECTION_NAMES, *REMOVED_OPTIONS)
 
 
 def _changes_something(flat: Mapping[str, object], name: str) -> bool:
@@ -157,8 +167,17 @@ def tracker_settings_from_flat(flat: Mapping[str, object]) -> TrackerSettings:
         options = {field: flat[name] for name, field in names.items() if _changes_something(flat, name)}
         if options:
             stages.append(stage(**options))
+    redetection = {field: flat[name] for name, field in _REDETECTION_NAMES.items() if name in flat}
+    if flat.get("redetection", False):
+        stages.append(RedetectionConfig(**redetection))
+    elif redetection:
+        raise ValueError(f"{', '.join(f'redetection_{name}' for name in redetection)} set without redetection=true")
+    if ("on_target_weights" in flat) != ("on_target_bias" in flat):
+        raise ValueError("on_target_weights and on_target_bias go together")
+    on_target = OnTargetModel(flat["on_target_weights"], flat["on_target_bias"]) if "on_target_weights" in flat else None
     return TrackerSettings(TrackerConfig(**{name: flat[name] for name in _CORE_NAMES if name in flat}),
-                           ConfidenceConfig(**{name: flat[name] for name in _CONFIDENCE_NAMES if name in flat}),
+                           ConfidenceConfig(**{name: flat[name] for name in _CONFIDENCE_NAMES if name in flat},
+                                            on_target=on_target),
                            tuple(stages))
 
 
@@ -170,6 +189,15 @@ def _stored_settings(checkpoint: object, path: str | os.PathLike, **overrides) -
         return tracker_settings_from_flat({**settings, **overrides})
     except (TypeError, ValueError) as error:
         raise CheckpointError(f"{os.fspath(path)}: tracker settings: {error}") from None
+
+
+def with_redetection(settings: TrackerSettings, on: bool) -> TrackerSettings:
+    """``settings`` with the Redetection stage (its stored config, else the defaults) or without it."""
+    others = tuple(stage for stage in settings.stages if not isinstance(stage, RedetectionConfig))
+    if not on:
+        return dataclasses.replace(settings, stages=others)
+    stored = [stage for stage in settings.stages if isinstance(stage, RedetectionConfig)]
+    return dataclasses.replace(settings, stages=(*others, stored[0] if stored else RedetectionConfig()))
 
 
 def stored_tracker_settings(path: str | os.PathLike, **overrides) -> TrackerSettings:
@@ -191,6 +219,9 @@ class TrackResult:
     box: tuple[float, float, float, float]   # x, y, w, h in image pixels
     score: float                               # peak of the Hann-windowed score map
     state: TrackState
+    confidence: float = math.nan               # what the state follows (ConfidenceConfig): on target, 0..1
+    searching: bool = False                    # LOST with re-detection searching the whole frame
+    features: tuple[float, ...] = ()           # confidence.FEATURE_NAMES, this frame's
 
 
 def _check_box(box: Sequence[float], width: int, height: int) -> tuple[float, float, float, float]:
@@ -297,6 +328,8 @@ class Tracker:
         self.state: list[float] | None = None
         self.track_state = TrackState.IDLE
         self._low_frames = 0
+        self._evidence: TargetEvidence | None = None
+        self.redetects = any(isinstance(stage, RedetectionConfig) for stage in settings.stages)
 
     @property
     def settings(self) -> TrackerSettings:
@@ -410,6 +443,7 @@ class Tracker:
         self._template = self.backend.encode_template(self._template_input)
         for stage in self.stages:
             stage.start(image, box)
+        self._evidence = TargetEvidence(image, box, color)
         self._ce_mask = self.backend.ce_template_mask()
         self._image_shape = image.shape
         self.state = list(box)
@@ -423,9 +457,14 @@ class Tracker:
         self._check_image(image, color)
         height, width = image.shape[:2]
         started = time.perf_counter()
-        crop = sample_target(image, self.state, self.config.search_factor, self.config.search_size)
+        around, chooser = self.state, None
+        for stage in self.stages:
+            if (chosen := stage.choose_search(image, self.state, self.track_state == TrackState.LOST)) is not None:
+                around, chooser = list(chosen), stage
+                break
+        crop = sample_target(image, around, self.config.search_factor, self.config.search_size)
         search_input = self.network_input(crop.patch, color)
-        search = Search(self.state, crop)
+        search = Search(around, crop)
         window = self.window
         for stage in self.stages:
             window = stage.adjust_window(window, search)
@@ -433,24 +472,37 @@ class Tracker:
         peak = self.backend.predict(self._template, search_input, self._ce_mask, window)
         predicted = time.perf_counter()
         pred_box = (peak.box.view(-1, 4).mean(dim=0) * self.config.search_size / crop.resize_factor).tolist()
-        box = map_box_back(self.state, pred_box, self.config.search_size, crop.resize_factor)
-        # The official peak score, whatever window chose the box: LOST still means the network found
-        # nothing it is sure of, not that a stage preferred another cell.
-        score = float((self.window * peak.score_map).max())
+        box = map_box_back(around, pred_box, self.config.search_size, crop.resize_factor)
         for stage in self.stages:
             box = stage.adjust_box(box, search)
         for stage in self.stages:
             box = stage.constrain_box(box, search)
-        self.state = clip_box(box, height, width, margin=self.config.clip_margin)
-        self._update_confidence_state(score)
+        box = clip_box(box, height, width, margin=self.config.clip_margin)
+        # The official peak score, whatever window chose the box: it says how sure the network is, not
+        # that a stage preferred another cell.
+        features = self._evidence.features(image, color, around, box, peak.score_map, self.window)
+        score = float(features[0])
+        on_target = self._settings.confidence.on_target
+        confidence = on_target.confidence(features) if on_target is not None else score
+        if chooser is None:
+            self.state = box
+            self._update_confidence_state(confidence)
+        else:
+            # A re-detection candidate: the box is taken only where it looks like the target; the track
+            # is TRACKING again only once a search around it agrees (the next frame's).
+            accepted = confidence >= self._settings.confidence.found_score
+            chooser.verified(accepted)
+            if accepted:
+                self.state = box
         self.timing = TrackTiming(cropped - started, predicted - cropped, time.perf_counter() - predicted)
-        return TrackResult(tuple(self.state), score, self.track_state)
+        return TrackResult(tuple(self.state), score, self.track_state, confidence,
+                           self.redetects and self.track_state == TrackState.LOST, tuple(features))
 
-    def _update_confidence_state(self, score: float) -> None:
-        confidence = self._settings.confidence
-        if score >= confidence.found_score:
+    def _update_confidence_state(self, confidence: float) -> None:
+        thresholds = self._settings.confidence
+        if confidence >= thresholds.found_score:
             self.track_state, self._low_frames = TrackState.TRACKING, 0
-        elif score < confidence.lost_score:
+        elif confidence < thresholds.lost_score:
             self._low_frames += 1
-            if self._low_frames >= confidence.lost_frames:
+            if self._low_frames >= thresholds.lost_frames:
                 self.track_state = TrackState.LOST

@@ -19,5 +19,10 @@ float32 y       # top edge, px
 float32 width   # px
 float32 height  # px
 
-# Tracker confidence for this box, 0..1.
+# The network's peak score for this box, 0..1 (the official tracker's).
 float32 score
+# How likely the box is on the target, 0..1: the confidence TRACKING and LOST follow (the checkpoint's
+# on-target model, or the peak score where it has none).
+float32 confidence
+# True while LOST with re-detection searching the whole frame for the target.
+bool searching

@@ -143,7 +143,8 @@ class ConsoleBridge(Node):
         self._on_event({"type": "track", "stamp": stamp_dict(msg.header.stamp), "track_id": msg.track_id,
                         "state": STATE_NAMES.get(msg.state, str(msg.state)),
                         "box": [finite_or_none(v) for v in (msg.x, msg.y, msg.width, msg.height)],
-                        "score": finite_or_none(msg.score)})
+                        "score": finite_or_none(msg.score), "confidence": finite_or_none(msg.confidence),
+                        "searching": bool(msg.searching)})
 
     def _on_error(self, msg: TrackError) -> None:
         self._on_event({"type": "error", "stamp": stamp_dict(msg.header.stamp), "track_id": msg.track_id,

@@ -6,7 +6,7 @@
   const token = new URLSearchParams(location.search).get("token");
   const socketUrl = `${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws`
     + (token ? `?token=${encodeURIComponent(token)}` : "");
-  const BOX_COLORS = {TRACKING: "#2fbf4f", LOST: "#ff9a1f"};
+  const BOX_COLORS = {TRACKING: "#2fbf4f", LOST: "#ff9a1f", SEARCHING: "#e600e6"};
   const MIN_DRAG_CSS_PX = 4;      // shorter drags are clicks
   const KEPT_TRACKS = 300;        // tracks kept for matching frames by stamp
   const PLOT_FRAMES = 200;
@@ -124,6 +124,11 @@
     return {track: previous, matched: false};
   }
 
+  // LOST while re-detection searches the whole frame shows as SEARCHING: the box is the last one seen.
+  function shownState(track) {
+    return track.state === "LOST" && track.searching ? "SEARCHING" : track.state;
+  }
+
   function drawOverlay() {
     overlayContext.clearRect(0, 0, overlay.width, overlay.height);
     page.overlayBox = null;
@@ -133,12 +138,12 @@
       if (track && track.track_id && track.state !== "IDLE") {
         const [x, y, w, h] = track.box;
         overlayContext.lineWidth = Math.max(2, overlay.width / 320);
-        overlayContext.strokeStyle = BOX_COLORS[track.state] || "#fff";
+        overlayContext.strokeStyle = BOX_COLORS[shownState(track)] || "#fff";
         overlayContext.setLineDash(matched ? [] : [8, 6]);
         overlayContext.strokeRect(x, y, w, h);
         overlayContext.font = `${Math.round(overlay.width / 40)}px system-ui, sans-serif`;
         overlayContext.fillStyle = overlayContext.strokeStyle;
-        overlayContext.fillText(`${track.state} ${fixed(track.score, 2)}`, x, Math.max(14, y - 6));
+        overlayContext.fillText(`${shownState(track)} ${fixed(track.confidence, 2)}`, x, Math.max(14, y - 6));
         page.overlayBox = matched ? track.box : null;
       }
     }
@@ -209,10 +214,11 @@
     if (!page.latestTrack || stampBefore(page.latestTrack.stamp, track.stamp)) {
       page.latestTrack = track;
       const state = $("state");
-      state.textContent = track.state;
-      state.className = `badge state-${track.state}`;
+      state.textContent = shownState(track);
+      state.className = `badge state-${shownState(track)}`;
       $("track").textContent = track.track_id ? `track ${track.track_id}` : "no track";
-      $("score").textContent = track.track_id ? `score ${fixed(track.score, 3)}` : "";
+      $("score").textContent = track.track_id ?
+        `confidence ${fixed(track.confidence, 3)}, score ${fixed(track.score, 3)}` : "";
     }
     if (track.track_id) {
       if (track.track_id !== page.seriesTrack) {

@@ -1,0 +1,172 @@
+"""Re-detection: while a track is LOST, search the whole frame for its target, not only around its last box.
+
+The official tracker searches only a crop of four times the target's size around its last box, so a
+target that comes back elsewhere (out of view and back, behind a building) is never found again. While
+LOST, ``Redetection`` has one frame in ``every`` searched around a candidate instead:
+
+1. **Candidates, cheaply**: the inner part of the first frame's target, in colour, matched (OpenCV's
+   normalised cross-correlation) over the whole frame reduced so that the box's shorter side is ``match_side``
+   pixels, at a few scales; the best places, one per box-sized neighbourhood, that neither the search
+   around the last box covers nor a recent verification rejected. Where there is none, the next crop of
+   a coarse grid over the frame.
+2. **Verification by the network**: that frame's search crop is centred on the candidate and the box is
+   taken only where the on-target confidence reaches ``found_score``; otherwise the box stays where it
+   was and the place is not tried again for ``retry_frames`` frames. A taken box is searched around at
+   the next frame, and the track is TRACKING again only if that frame's confidence reaches
+   ``found_score`` too (the tracker's hysteresis): a look-alike must pass twice.
+
+Each frame still runs the network once, so a LOST frame costs a tracking frame plus the matching.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+
+import cv2
+import numpy as np
+
+from ..model.config import SEARCH_FACTOR
+from .stages import Stage
+
+
+@dataclasses.dataclass(frozen=True)
+class RedetectionConfig:
+    """The whole-frame search while LOST (see the module's description)."""
+
+    # While LOST, one frame in this many searches a candidate; the others search around the last box,
+    # where a target that was only hidden for a moment comes back.
+    every: int = 2
+    # Template matches below this correlation are no candidates (the grid is searched instead).
+    min_match: float = 0.3
+    # The box's shorter side, in pixels of the reduced frame the template is matched over.
+    match_side: int = 12
+    # Sizes of the box the template is matched at, as factors of the last box's.
+    scales: tuple[float, ...] = (0.8, 1.0, 1.25)
+    # Frames during which a place the network rejected is not a candidate again.
+    retry_frames: int = 10
+
+    def __post_init__(self):
+        object.__setattr__(self, "scales", tuple(float(s) for s in self.scales))
+        if self.every < 1:
+            raise ValueError(f"Redetection every must be at least 1, got {self.every}")
+        if not -1.0 <= self.min_match <= 1.0:
+            raise ValueError(f"Redetection min_match must be in [-1, 1], got {self.min_match}")
+        if self.match_side < 4:
+            raise ValueError(f"Redetection match_side must be at least 4 pixels, got {self.match_side}")
+        if not self.scales or not all(0.2 <= s <= 5.0 for s in self.scales):
+            raise ValueError(f"Redetection scales must be factors in [0.2, 5], got {self.scales}")
+        if self.retry_frames < 0:
+            raise ValueError(f"Redetection retry_frames must not be negative, got {self.retry_frames}")
+
+    def new_stage(self) -> Redetection:
+        return Redetection(self)
+
+
+def _peaks(correlation: np.ndarray, reach: int, floor: float, count: int) -> list[tuple[float, int, int]]:
+    """Up to ``count`` (value, row, column) maxima of ``correlation`` at least ``floor``, each the best
+    within ``reach`` cells of it."""
+    dilated = cv2.dilate(correlation, np.ones((2 * reach + 1, 2 * reach + 1), np.uint8))
+    rows, columns = np.nonzero((correlation >= dilated) & (correlation >= floor))
+    order = np.argsort(-correlation[rows, columns])[:count]
+    return [(float(correlation[rows[i], columns[i]]), int(rows[i]), int(columns[i])) for i in order]
+
+
+# The share of the first frame's box, about its centre, that is matched (its sides').
+INNER = 0.7
+
+
+class Redetection(Stage):
+    CANDIDATES_PER_SCALE = 8
+
+    def __init__(self, config: RedetectionConfig):
+        self.config = config
+        self._template: np.ndarray | None = None   # the first frame's target's inner part, float colour
+        self._template_size = (1.0, 1.0)           # and its box's width and height
+        self._lost_frames = 0
+        self._rejected: list[tuple[float, float, int]] = []   # centre x, y and the frame it was rejected
+        self._grid_index = 0
+        self._frame = 0
+        self._searched: tuple[float, float] | None = None   # the centre this frame's candidate search is at
+
+    def start(self, image: np.ndarray, box: Sequence[float]) -> None:
+        x, y, w, h = box
+        # The box's inner part: a box holds some background, which the target does not take with it.
+        x, y, w, h = x + (1 - INNER) / 2 * w, y + (1 - INNER) / 2 * h, INNER * w, INNER * h
+        height, width = image.shape[:2]
+        x1, y1 = max(0, math.floor(x)), max(0, math.floor(y))
+        x2, y2 = min(width, max(x1 + 1, math.ceil(x + w))), min(height, max(y1 + 1, math.ceil(y + h)))
+        self._template = image[y1:y2, x1:x2].astype(np.float32)
+        self._template_size = (float(w), float(h))
+        self._lost_frames, self._rejected, self._grid_index, self._frame = 0, [], 0, 0
+
+    def choose_search(self, image: np.ndarray, box: Sequence[float], lost: bool) -> Sequence[float] | None:
+        self._frame += 1
+        self._searched = None
+        if not lost:
+            self._lost_frames = 0
+            return None
+        self._lost_frames += 1
+        if self._lost_frames % self.config.every:
+            return None
+        self._rejected = [r for r in self._rejected if self._frame - r[2] <= self.config.retry_frames]
+        centre = self._best_candidate(image, box) or self._next_grid_centre(image, box)
+        self._searched = centre
+        return [centre[0] - box[2] / 2, centre[1] - box[3] / 2, box[2], box[3]]
+
+    def verified(self, accepted: bool) -> None:
+        if self._searched is None:
+            return
+        if accepted:
+            # Searched around next frame: the verification of the tracker's hysteresis.
+            self._lost_frames = 0
+        else:
+            self._rejected.append((*self._searched, self._frame))
+        self._searched = None
+
+    def _covered(self, centre: tuple[float, float], box: Sequence[float]) -> bool:
+        """Whether ``centre`` lies in the search crop around ``box`` or near a rejected place."""
+        size = math.sqrt(box[2] * box[3])
+        half_crop = 0.4 * SEARCH_FACTOR * size   # 80 % of the crop's half side: its rim is barely searched
+        if abs(centre[0] - box[0] - box[2] / 2) < half_crop and abs(centre[1] - box[1] - box[3] / 2) < half_crop:
+            return True
+        return any(math.hypot(centre[0] - x, centre[1] - y) < size for x, y, _ in self._rejected)
+
+    def _best_candidate(self, image: np.ndarray, box: Sequence[float]) -> tuple[float, float] | None:
+        reduction = max(1.0, min(box[2], box[3]) / self.config.match_side)
+        height, width = image.shape[:2]
+        small = cv2.resize(image, (max(1, round(width / reduction)), max(1, round(height / reduction))),
+                           interpolation=cv2.INTER_AREA).astype(np.float32)
+        # The template at the last box's size: its shape is the first frame's, its scale the track's now.
+        scale_now = INNER * math.sqrt(box[2] * box[3] / (self._template_size[0] * self._template_size[1]))
+        candidates = []
+        for scale in self.config.scales:
+            tw = max(3, round(self._template_size[0] * scale_now * scale / reduction))
+            th = max(3, round(self._template_size[1] * scale_now * scale / reduction))
+            if tw >= small.shape[1] or th >= small.shape[0]:
+                continue
+            template = cv2.resize(self._template, (tw, th), interpolation=cv2.INTER_AREA)
+            if float(template.std()) < 1e-3:
+                continue
+            correlation = np.nan_to_num(cv2.matchTemplate(small, template, cv2.TM_CCOEFF_NORMED), nan=-1.0)
+            for value, row, column in _peaks(correlation, max(1, min(tw, th) // 2), self.config.min_match,
+                                             self.CANDIDATES_PER_SCALE):
+                candidates.append((value, ((column + tw / 2) * reduction, (row + th / 2) * reduction)))
+        for _, centre in sorted(candidates, key=lambda c: -c[0]):
+            if not self._covered(centre, box):
+                return centre
+        return None
+
+    def _next_grid_centre(self, image: np.ndarray, box: Sequence[float]) -> tuple[float, float]:
+        """The next centre of a grid whose search crops (their inner 80 %) cover the frame, skipping the
+        cells that the search around ``box`` or a recent rejection covers."""
+        height, width = image.shape[:2]
+        step = 0.8 * SEARCH_FACTOR * math.sqrt(box[2] * box[3])
+        columns, rows = max(1, math.ceil(width / step)), max(1, math.ceil(height / step))
+        for _ in range(columns * rows):   # the next cell the search around the box does not cover
+            row, column = divmod(self._grid_index % (columns * rows), columns)
+            self._grid_index += 1
+            centre = (min(width, (column + 0.5) * step), min(height, (row + 0.5) * step))
+            if not self._covered(centre, box):
+                return centre
+        return centre
