@@ -9,9 +9,10 @@ dptracker:
     device: "cpu"
     precision: "auto"               # auto, fp32, fp16 or bf16
     num_threads: "auto"             # inference threads: auto (CPUs up to 2, one left to ROS beyond) or a count
-    score_threshold: 0.25           # LOST after lost_frames frames below this score
-    found_score_threshold: 0.4      # TRACKING again at a frame scoring at least this
+    score_threshold: -1.0           # LOST after lost_frames frames with a confidence below this; -1: the checkpoint's
+    found_score_threshold: -1.0     # TRACKING again at a frame with a confidence of at least this; -1: the checkpoint's
     lost_frames: 3
+    redetection: "stored"           # search the whole frame while LOST: true, false or stored (the checkpoint's: on for the bundled model)
     cle_threshold: 20.0             # px; success rate = share of frames with CLE <= this
     publish_debug_image: false      # ~/debug_image with the box drawn
     image_qos: "sensor_data"        # sensor_data (best effort) or reliable

@@ -54,7 +54,7 @@ from . import core
 from .camera_outputs import CameraOutputs, camera_info_topic
 from .conversions import compressed_to_frame, frame_to_image, image_to_frame, stamp_to_ns
 from .errors import StartupError
-from .parameters import IMAGE_QOS, PARAMETERS
+from .parameters import IMAGE_QOS, PARAMETERS, STORED
 from .recorder import BagRecorder, RecordingError
 from .topics import DIAGNOSTICS_QOS, GROUND_TRUTH_QOS, IMAGE_TOPIC, STATE_NAMES
 
@@ -93,11 +93,21 @@ def resolve_checkpoint(checkpoint: str, variant: str) -> Path:
     return bundled
 
 
-def threshold_error(params: dict) -> str | None:
-    """Why the score thresholds are inconsistent, or None."""
-    if params["score_threshold"] > params["found_score_threshold"]:
-        return (f"score_threshold {params['score_threshold']} must not exceed found_score_threshold "
-                f"{params['found_score_threshold']} (a track would flip between LOST and TRACKING)")
+def confidence_thresholds(params: dict, stored: ConfidenceConfig) -> tuple[float, float]:
+    """The LOST and found thresholds: the parameters', or the checkpoint's where they are STORED."""
+    return (stored.lost_score if params["score_threshold"] == STORED else params["score_threshold"],
+            stored.found_score if params["found_score_threshold"] == STORED else params["found_score_threshold"])
+
+
+def threshold_error(params: dict, stored: ConfidenceConfig) -> str | None:
+    """Why the confidence thresholds are inconsistent, or None."""
+    for name in ("score_threshold", "found_score_threshold"):
+        if params[name] != STORED and not 0.0 <= params[name] <= 1.0:
+            return f"{name} {params[name]:g} must be in 0-1, or -1 for the checkpoint's"
+    lost, found = confidence_thresholds(params, stored)
+    if lost > found:
+        return (f"score_threshold {lost:g} must not exceed found_score_threshold {found:g} "
+                "(a track would flip between LOST and TRACKING)")
     return None
 
 
@@ -251,9 +261,9 @@ class TrackerNode(LifecycleNode):
 
     def _settings(self) -> core.Settings:
         return core.Settings(
-            confidence=dataclasses.replace(self._stored_confidence, lost_score=self._params["score_threshold"],
-                                           found_score=self._params["found_score_threshold"],
-                                           lost_frames=self._params["lost_frames"]),
+            confidence=dataclasses.replace(self._stored_confidence, lost_frames=self._params["lost_frames"],
+                                           **dict(zip(("lost_score", "found_score"),
+                                                      confidence_thresholds(self._params, self._stored_confidence)))),
             cle_threshold=self._params["cle_threshold"], publish_debug_image=self._params["publish_debug_image"])
 
     def _check_undeclared_parameters(self, parameter_list) -> None:
@@ -265,7 +275,7 @@ class TrackerNode(LifecycleNode):
         super()._check_undeclared_parameters(parameter_list)
 
     def _check_parameters(self, parameters) -> SetParametersResult:
-        reason = threshold_error({**self._params, **{p.name: p.value for p in parameters}})
+        reason = threshold_error({**self._params, **{p.name: p.value for p in parameters}}, self._stored_confidence)
         return SetParametersResult(successful=reason is None, reason=reason or "")
 
     def _on_parameters_set(self, parameters) -> None:
@@ -294,15 +304,17 @@ class TrackerNode(LifecycleNode):
             if spec.choices and params[spec.name] not in spec.choices:
                 raise StartupError(f"parameter {spec.name}={params[spec.name]!r} must be one of "
                                    f"{', '.join(spec.choices)}")
-        if (reason := threshold_error(params)) is not None:
-            raise StartupError(reason)
         checkpoint = resolve_checkpoint(params["checkpoint"], params["variant"])
+        settings = stored_tracker_settings(checkpoint)
+        if (reason := threshold_error(params, settings.confidence)) is not None:
+            raise StartupError(reason)
         # The node owns its process: torch's process-wide threads are set here, once (also for the
         # torch path that tracks while the chosen path's graphs are exported).
         set_torch_threads(inference_threads(params["num_threads"], "torch"))
-        settings = stored_tracker_settings(checkpoint)
+        if params["redetection"] not in ("stored", True, False):
+            raise StartupError(f"parameter redetection={params['redetection']!r} must be true, false or stored")
         if params["redetection"] != "stored":
-            settings = with_redetection(settings, params["redetection"] == "on")
+            settings = with_redetection(settings, params["redetection"])
         # The thresholds are the node's parameters; the on-target model is the checkpoint's.
         self._stored_confidence = settings.confidence
         tracker = Tracker.from_checkpoint(

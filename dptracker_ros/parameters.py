@@ -44,6 +44,8 @@ class ParameterSpec:
         return descriptor
 
 
+STORED = -1.0   # a threshold parameter's value that stands for the checkpoint's
+
 PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("autostart", True, "configure and activate at start (lifecycle); false: wait in unconfigured "
                   "for ~/change_state"),
@@ -57,14 +59,16 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("num_threads", "auto", "inference threads: a positive integer, or auto = every usable CPU "
                   "up to 2, one left to ROS beyond (torch: one left whenever there are 2 or more)",
                   dynamic_typing=True),
-    ParameterSpec("score_threshold", 0.25, "state becomes LOST after lost_frames consecutive frames whose "
-                  "confidence is below this (the checkpoint's on-target confidence, else the peak score)", read_only=False, value_range=(0.0, 1.0)),
-    ParameterSpec("found_score_threshold", 0.4, "state becomes TRACKING again at the first frame whose "
-                  "confidence is at least this (a re-detection candidate must reach it too)", read_only=False, value_range=(0.0, 1.0)),
+    ParameterSpec("score_threshold", STORED, "state becomes LOST after lost_frames consecutive frames whose "
+                  "confidence is below this (the checkpoint's on-target confidence, else the peak score); "
+                  "-1: the checkpoint's threshold (0.25 where it stores none)", read_only=False, value_range=(STORED, 1.0)),
+    ParameterSpec("found_score_threshold", STORED, "state becomes TRACKING again at the first frame whose "
+                  "confidence is at least this (a re-detection candidate must reach it too); -1: the "
+                  "checkpoint's threshold (0.4 where it stores none)", read_only=False, value_range=(STORED, 1.0)),
     ParameterSpec("redetection", "stored", "while LOST, search the whole frame for the target and take it back "
-                  "once the network confirms it (dptracker_core.tracker.redetection); stored: as the checkpoint's "
-                  "settings say (on for the bundled model, off for the official checkpoints)",
-                  choices=("stored", "on", "off")),
+                  "once the network confirms it (dptracker_core.tracker.redetection): true, false, or stored = as "
+                  "the checkpoint's settings say (on for the bundled model, off for the official checkpoints)",
+                  dynamic_typing=True),
     ParameterSpec("lost_frames", 3, "consecutive low-confidence frames before LOST", read_only=False,
                   value_range=(1, 10000)),
     ParameterSpec("cle_threshold", 20.0, "a frame is a success when its centre location error is at most "

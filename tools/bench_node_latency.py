@@ -11,6 +11,10 @@ latency = receive time - image stamp (an upper bound of the node's publish time
 median time (the node's inference_median_ms), the same with the time frames wait
 for the busy worker also taken out per frame (the ROS layer alone), latency in the first
 vs the last 10 s, frames dropped, and the node's RSS after init, at 5 s and after the run.
+With --leaving (and the bundled model, --checkpoint bundled), the target leaves the view for 2 s every 10 s
+and comes back elsewhere: also how soon each return is TRACKING on it again, e.g.
+
+    tools/netns_run.sh .venv/bin/python tools/bench_node_latency.py --seconds 60 --rate 10 --leaving --checkpoint bundled
 """
 from __future__ import annotations
 
@@ -30,8 +34,10 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import Image
 
+from dptracker_core.geometry import overlap_ratio
 from dptracker_interfaces.msg import Track
 from dptracker_interfaces.srv import InitTrack
+from dptracker_ros.demo.leaving_target import PLACES, LeavingTarget
 
 NODE = Path(sys.prefix) / "bin" / "dptracker-node"
 HEIGHT, WIDTH = 480, 640
@@ -63,13 +69,21 @@ class Bench:
         self.init_client = self.node.create_client(InitTrack, "/dptracker/initialize")
         self.started = time.monotonic()
         self.last_stamp_ns = 0
+        self.stamped_index: dict[int, int] = {}            # image stamp -> frame index, of the timed run
+        self.indexed_tracks: list[tuple[int, Track]] = []   # (frame index, Track) of the timed run
+
+    @staticmethod
+    def stamp_ns(msg) -> int:
+        return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
     def _on_track(self, msg: Track) -> None:
-        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        stamp_ns = self.stamp_ns(msg)
         self.last_stamp_ns = stamp_ns
         if msg.track_id:
             now_ns = self.node.get_clock().now().nanoseconds
             self.samples.append((time.monotonic() - self.started, (now_ns - stamp_ns) * 1e-9))
+            if stamp_ns in self.stamped_index:
+                self.indexed_tracks.append((self.stamped_index[stamp_ns], msg))
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
@@ -105,16 +119,24 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--rate", type=float, default=30.0)
-    parser.add_argument("--checkpoint", type=Path, help="weights (default: random T weights in a temp file)")
+    parser.add_argument("--checkpoint", type=Path, help="weights (default: random T weights in a temp file; "
+                        "'bundled': the bundled model)")
     parser.add_argument("--node-arg", action="append", default=[], metavar="NAME:=VALUE",
                         help="extra node parameter, e.g. --node-arg backend:=openvino")
+    parser.add_argument("--leaving", action="store_true",
+                        help="the target leaves the view for 2 s every 10 s and comes back elsewhere "
+                             "(dptracker_ros.demo.leaving_target); also reports how soon each return is TRACKING")
     args = parser.parse_args()
     if os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") != "LOCALHOST":
         raise SystemExit("run inside the namespace: tools/netns_run.sh .venv/bin/python tools/bench_node_latency.py")
 
     with tempfile.TemporaryDirectory() as tmp:
         checkpoint = args.checkpoint
-        if checkpoint is None:
+        if checkpoint == Path("bundled"):
+            from dptracker_core.assets import bundled_checkpoint
+
+            checkpoint = bundled_checkpoint("t")
+        elif checkpoint is None:
             import torch
 
             from dptracker_core.model import build_model, save_checkpoint
@@ -138,8 +160,32 @@ def main() -> int:
             rclpy.try_shutdown()
 
 
+def leaving_frames(rate: float) -> tuple[list[bytes], LeavingTarget]:
+    """One cycle of the leaving target at ``rate``: in view for 8 s, away for 2 s."""
+    scene = LeavingTarget(visible=round(8 * rate), away=round(2 * rate))
+    cycle = (scene.visible + scene.away) * len(PLACES)
+    return [scene.frame(index).tobytes() for index in range(cycle)], scene
+
+
+def back_in_tracking(bench: Bench, scene: LeavingTarget, published: int, rate: float) -> list[float | None]:
+    """Per return of the target: seconds until a TRACKING Track with its box on the target, None if never
+    before it left again."""
+    by_index = {index: track for index, track in bench.indexed_tracks}
+    delays = []
+    for back in scene.returns(published):
+        found = None
+        for index in range(back, min(published, back + scene.visible)):
+            track, truth = by_index.get(index), scene.box(index)
+            if track is not None and track.state == Track.STATE_TRACKING and truth is not None \
+                    and overlap_ratio(np.array([truth]), np.array([[track.x, track.y, track.width, track.height]]))[0] >= 0.3:
+                found = (index - back) / rate
+                break
+        delays.append(found)
+    return delays
+
+
 def run(bench: Bench, node: subprocess.Popen, args, launched: float) -> int:
-    frames = camera_frames()
+    frames, scene = leaving_frames(args.rate) if args.leaving else (camera_frames(), None)
     bench.spin_until(lambda: bench.publisher.get_subscription_count() > 0 and bench.init_client.service_is_ready()
                      and bench.node.count_publishers("/dptracker/track") > 0, 120, "dptracker-node")
     process = psutil.Process(node.pid)
@@ -150,7 +196,7 @@ def run(bench: Bench, node: subprocess.Popen, args, launched: float) -> int:
         if bench.last_stamp_ns == first.header.stamp.sec * 1_000_000_000 + first.header.stamp.nanosec:
             break
     request = InitTrack.Request(header=first.header)
-    request.x, request.y, request.width, request.height = BOX
+    request.x, request.y, request.width, request.height = scene.box(0) if scene else BOX
     future = bench.init_client.call_async(request)
     bench.spin_until(future.done, 30, "initialize")
     if not future.result().success:
@@ -164,7 +210,7 @@ def run(bench: Bench, node: subprocess.Popen, args, launched: float) -> int:
     published = 0
     rss_warm = None   # once the frame ring buffer is full and the allocators are warm
     while time.monotonic() - start < args.seconds:
-        bench.publish(frames[published % len(frames)])
+        bench.stamped_index[bench.stamp_ns(bench.publish(frames[published % len(frames)]))] = published
         published += 1
         if rss_warm is None and time.monotonic() - start >= 5.0:
             rss_warm = process.memory_info().rss
@@ -201,6 +247,14 @@ def run(bench: Bench, node: subprocess.Popen, args, launched: float) -> int:
         f"{stage} {float(diagnostics.get(f'{stage}_median_ms', 'nan')):.2f} ms" for stage in stages))
     print(f"latency over time: first 10 s median {median_ms(first10):.2f} ms, "
           f"last 10 s median {median_ms(last10):.2f} ms")
+    if scene is not None:
+        delays = back_in_tracking(bench, scene, published, args.rate)
+        states = [track.state for _, track in bench.indexed_tracks]
+        print(f"target returns: {len(delays)}; back in TRACKING on it within 1 s: "
+              f"{sum(d is not None and d <= 1.0 for d in delays)}; seconds each: "
+              + ", ".join("never" if d is None else f"{d:.1f}" for d in delays))
+        print(f"Tracks LOST: {states.count(Track.STATE_LOST)}, of them searching: "
+              f"{sum(t.searching for _, t in bench.indexed_tracks)}; TRACKING: {states.count(Track.STATE_TRACKING)}")
     print(f"node RSS: {rss_before / 2**20:.1f} MiB after init, {(rss_warm or rss_after) / 2**20:.1f} MiB at 5 s "
           f"(frame buffer full), {rss_after / 2**20:.1f} MiB after the run")
     return 0

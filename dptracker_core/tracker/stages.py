@@ -50,14 +50,17 @@ class Stage:
         """The box once every stage has adjusted it."""
         return box
 
-    def choose_search(self, image: np.ndarray, box: Sequence[float], lost: bool) -> Sequence[float] | None:
+    def choose_search(self, image: np.ndarray, box: Sequence[float], lost: bool,
+                      confidence: float) -> Sequence[float] | None:
         """Before the crop: a box to search around this frame instead of the track's ``box`` (None: around
-        ``box``, as the official tracker). The first stage that names one has it verified."""
+        ``box``, as the official tracker); ``confidence`` is the last frame's. The first stage that names
+        one verifies it."""
         return None
 
-    def verified(self, accepted: bool) -> None:
-        """After the network, to the stage whose ``choose_search`` chose this frame's search: whether
-        its box was taken (the on-target confidence reached the found threshold)."""
+    def verified(self, confidence: float, found_score: float) -> bool:
+        """After the network, to the stage whose ``choose_search`` chose this frame's search: whether the
+        box found there, with this on-target ``confidence``, is taken (the state's found threshold given)."""
+        return False
 
 
 class StageConfig(Protocol):
