@@ -64,7 +64,7 @@ class TrackOutput:
     state: TrackState
     box: tuple[float, float, float, float]
     score: float              # the network's peak score
-    confidence: float = 1.0   # what the state follows (the tracker's TrackResult.confidence)
+    confidence: float = 0.0   # what the state follows (the tracker's TrackResult.confidence)
     searching: bool = False   # LOST, with re-detection searching the whole frame
 
 
@@ -409,7 +409,7 @@ class TrackingCore:
         request.answer(InitAnswer(True, f"tracking target {track_id} from frame {request.frame.stamp_ns} ns"
                                         f"{request.note}", track_id))
         if publish_init_frame:
-            self._publish(request.frame, converted, TrackOutput(track_id, TrackState.TRACKING, request.box, 1.0),
+            self._publish(request.frame, converted, TrackOutput(track_id, TrackState.TRACKING, request.box, 1.0, 1.0),
                           settings, None, None)
 
     def _new_in_time(self, stamp_ns: int) -> bool:

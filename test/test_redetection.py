@@ -107,7 +107,7 @@ def test_the_whole_frame_is_searched_over_several_frames_when_nothing_matches():
     stage.start(image, (*START, SIZE, SIZE))
     blank = frame()
     # 128 px apart (80 % of a 160 px crop): 5 x 4 cells, of which the search around the box covers one.
-    searched = [stage.choose_search(blank, (*START, SIZE, SIZE), True, 0.0) for _ in range(19)]
+    searched = [stage.choose_search(blank, (*START, SIZE, SIZE), True) for _ in range(19)]
     centres = [tuple(round(v) for v in centre(box)) for box in searched]
     assert len(set(centres)) == 19   # a new grid crop each frame
     assert (64, 64) not in centres and (64, 192) in centres and (576, 448) in centres
@@ -118,10 +118,10 @@ def test_a_rejected_place_is_not_tried_again_for_retry_frames():
     stage.start(frame(START), (*START, SIZE, SIZE))
     image = frame(None, None)
     image[RETURN[1]:RETURN[1] + SIZE, RETURN[0]:RETURN[0] + SIZE] = target_texture(1)
-    first = stage.choose_search(image, (*START, SIZE, SIZE), True, 0.0)
+    first = stage.choose_search(image, (*START, SIZE, SIZE), True)
     assert math.dist(centre(first), (RETURN[0] + SIZE / 2, RETURN[1] + SIZE / 2)) < 8
     stage.verified(0.0, 0.4)
-    following = [centre(stage.choose_search(image, (*START, SIZE, SIZE), True, 0.0)) for _ in range(6)]
+    following = [centre(stage.choose_search(image, (*START, SIZE, SIZE), True)) for _ in range(6)]
     assert all(math.dist(c, centre(first)) > SIZE for c in following[:5])
     assert math.dist(following[-1], centre(first)) < 8   # tried again once retry_frames have passed
 
@@ -154,23 +154,3 @@ def test_the_evidence_tells_the_target_from_a_flat_place_and_a_look_alike():
     peak, raw_peak, rival = score_map_evidence(score_map, window)
     assert peak == raw_peak == pytest.approx(float(score_map.max())) and 0.0 <= rival <= 1.0
 
-
-def test_watching_while_tracking_moves_a_track_from_a_look_alike_to_its_target_and_not_back():
-    look_alike = target_texture(1)
-    middle = slice(SIZE // 5, 3 * SIZE // 5)
-    look_alike[middle, middle] = target_texture(2)[middle, middle]   # its middle differs
-
-    def scene(target_back: bool) -> np.ndarray:
-        image = frame(RETURN if target_back else None)
-        image[START[1]:START[1] + SIZE, START[0]:START[0] + SIZE] = look_alike
-        return image
-
-    frames = [scene(False)] * 6 + [scene(True)] * 12
-    for watch_every, expected in ((0, START), (5, RETURN)):
-        stages = (RedetectionConfig(watch_every=watch_every),)
-        results = run(TrackerSettings(confidence=template_match_only(), stages=stages), frames)
-        assert all(r.state == TrackState.TRACKING for r in results)   # the look-alike passes for the target
-        assert centre(results[-1].box) == pytest.approx((expected[0] + SIZE / 2, expected[1] + SIZE / 2), abs=3)
-        if watch_every:
-            moved = next(i for i, r in enumerate(results) if centre(r.box)[0] > 300)
-            assert 6 <= moved <= 6 + watch_every

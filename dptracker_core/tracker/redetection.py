@@ -46,12 +46,6 @@ class RedetectionConfig:
     scales: tuple[float, ...] = (0.5, 0.7, 1.0, 1.4, 2.0)
     # Frames during which a place the network rejected is not a candidate again.
     retry_frames: int = 10
-    # 0: no search elsewhere while TRACKING. Otherwise, every this many TRACKING frames, the template is
-    # matched over the frame too, and a place it matches at least ``watch_margin`` better than the box
-    # is searched around instead; the box moves there only where the confidence is higher than the last
-    # frame's (a track that went to a look-alike while its target was away).
-    watch_every: int = 0
-    watch_margin: float = 0.15
 
     def __post_init__(self):
         object.__setattr__(self, "scales", tuple(float(s) for s in self.scales))
@@ -63,10 +57,6 @@ class RedetectionConfig:
             raise ValueError(f"Redetection match_side must be at least 4 pixels, got {self.match_side}")
         if not self.scales or not all(0.2 <= s <= 5.0 for s in self.scales):
             raise ValueError(f"Redetection scales must be factors in [0.2, 5], got {self.scales}")
-        if self.watch_every < 0:
-            raise ValueError(f"Redetection watch_every must not be negative, got {self.watch_every}")
-        if not 0.0 <= self.watch_margin <= 1.0:
-            raise ValueError(f"Redetection watch_margin must be in [0, 1], got {self.watch_margin}")
         if self.retry_frames < 0:
             raise ValueError(f"Redetection retry_frames must not be negative, got {self.retry_frames}")
 
@@ -100,8 +90,6 @@ class Redetection(Stage):
         self._grid_index = 0
         self._frame = 0
         self._searched: tuple[float, float] | None = None   # the centre this frame's candidate search is at
-        self._watching = False   # that search is from a TRACKING box
-        self._confidence = 0.0   # the last TRACKING frame's confidence
 
     def start(self, image: np.ndarray, box: Sequence[float]) -> None:
         x, y, w, h = box
@@ -115,16 +103,13 @@ class Redetection(Stage):
         self._tracked_size = (float(box[2]), float(box[3]))
         self._lost_frames, self._rejected, self._grid_index, self._frame = 0, [], 0, 0
 
-    def choose_search(self, image: np.ndarray, box: Sequence[float], lost: bool,
-                      confidence: float) -> Sequence[float] | None:
+    def choose_search(self, image: np.ndarray, box: Sequence[float], lost: bool) -> Sequence[float] | None:
         self._frame += 1
-        self._searched, self._watching = None, False
+        self._searched = None
         if not lost:
             self._lost_frames = 0
             self._tracked_size = (box[2], box[3])
-            self._confidence = confidence
-            return self._watch(image, box) if self.config.watch_every and self._frame % self.config.watch_every == 0 \
-                else None
+            return None
         self._lost_frames += 1
         if self._lost_frames % self.config.every:
             return None
@@ -138,23 +123,11 @@ class Redetection(Stage):
         self._searched = centre
         return [centre[0] - scale * w / 2, centre[1] - scale * h / 2, scale * w, scale * h]
 
-    def _watch(self, image: np.ndarray, box: Sequence[float]) -> Sequence[float] | None:
-        """While TRACKING: a place elsewhere that the template matches clearly better than the box, if any
-        (the track may be on a look-alike since the target left)."""
-        self._rejected = [r for r in self._rejected if self._frame - r[2] <= self.config.retry_frames]
-        best = self._best_candidate(image, box, at_box=True)
-        if best is None or best[0] < best[3] + self.config.watch_margin:
-            return None
-        (x, y), scale = best[1], best[2]
-        self._searched, self._watching = (x, y), True
-        return [x - scale * box[2] / 2, y - scale * box[3] / 2, scale * box[2], scale * box[3]]
-
     def verified(self, confidence: float, found_score: float) -> bool:
         searched, self._searched = self._searched, None
         if searched is None:
             return False
-        # Taken from a TRACKING box only where the confidence is higher than the box's.
-        accepted = confidence >= found_score and (not self._watching or confidence > self._confidence)
+        accepted = confidence >= found_score
         if accepted:
             # Searched around next frame: the verification of the tracker's hysteresis.
             self._lost_frames = 0
@@ -170,18 +143,15 @@ class Redetection(Stage):
             return True
         return any(math.hypot(centre[0] - x, centre[1] - y) < size for x, y, _ in self._rejected)
 
-    def _best_candidate(self, image: np.ndarray, box: Sequence[float], at_box: bool = False) -> tuple | None:
-        """``(match, centre, scale)`` of the best-matching place that no search covers, and with ``at_box``
-        the best match within a quarter box of ``box``'s centre too; None without a place."""
+    def _best_candidate(self, image: np.ndarray, box: Sequence[float]) -> tuple | None:
+        """``(match, centre, scale)`` of the best-matching place that no search covers; None without one."""
         reduction = max(1.0, min(box[2], box[3]) / self.config.match_side)
         height, width = image.shape[:2]
         small = cv2.resize(image, (max(1, round(width / reduction)), max(1, round(height / reduction))),
                            interpolation=cv2.INTER_AREA).astype(np.float32)
         # The template at the last box's size: its shape is the first frame's, its scale the track's now.
         scale_now = INNER * math.sqrt(box[2] * box[3] / (self._template_size[0] * self._template_size[1]))
-        candidates, here = [], -1.0
-        cx, cy = (box[0] + box[2] / 2) / reduction, (box[1] + box[3] / 2) / reduction
-        reach = max(1, round(min(box[2], box[3]) / reduction / 4))
+        candidates = []
         for scale in self.config.scales:
             tw = max(3, round(self._template_size[0] * scale_now * scale / reduction))
             th = max(3, round(self._template_size[1] * scale_now * scale / reduction))
@@ -191,16 +161,12 @@ class Redetection(Stage):
             if float(template.std()) < 1e-3:
                 continue
             correlation = np.nan_to_num(cv2.matchTemplate(small, template, cv2.TM_CCOEFF_NORMED), nan=-1.0)
-            if at_box:
-                row, column = round(cy - th / 2), round(cx - tw / 2)
-                near = correlation[max(0, row - reach):row + reach + 1, max(0, column - reach):column + reach + 1]
-                here = max(here, float(near.max()) if near.size else -1.0)
             for value, row, column in _peaks(correlation, max(1, min(tw, th) // 2), self.config.min_match,
                                              self.CANDIDATES_PER_SCALE):
                 candidates.append((value, ((column + tw / 2) * reduction, (row + th / 2) * reduction), scale))
         for value, centre, scale in sorted(candidates, key=lambda c: -c[0]):
             if not self._covered(centre, box):
-                return value, centre, scale, here
+                return value, centre, scale
         return None
 
     def _next_grid_centre(self, image: np.ndarray, box: Sequence[float]) -> tuple[float, float]:

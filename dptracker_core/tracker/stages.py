@@ -50,11 +50,9 @@ class Stage:
         """The box once every stage has adjusted it."""
         return box
 
-    def choose_search(self, image: np.ndarray, box: Sequence[float], lost: bool,
-                      confidence: float) -> Sequence[float] | None:
+    def choose_search(self, image: np.ndarray, box: Sequence[float], lost: bool) -> Sequence[float] | None:
         """Before the crop: a box to search around this frame instead of the track's ``box`` (None: around
-        ``box``, as the official tracker); ``confidence`` is the last frame's. The first stage that names
-        one verifies it."""
+        ``box``, as the official tracker). The first stage that names one verifies it."""
         return None
 
     def verified(self, confidence: float, found_score: float) -> bool:

@@ -328,7 +328,6 @@ class Tracker:
         self.state: list[float] | None = None
         self.track_state = TrackState.IDLE
         self._low_frames = 0
-        self._confidence = 1.0   # the last frame's
         self._evidence: TargetEvidence | None = None
         self.redetects = any(isinstance(stage, RedetectionConfig) for stage in settings.stages)
 
@@ -449,7 +448,7 @@ class Tracker:
         self._image_shape = image.shape
         self.state = list(box)
         self.track_state = TrackState.TRACKING
-        self._low_frames, self._confidence = 0, 1.0
+        self._low_frames = 0
 
     def track(self, image: np.ndarray, color: str | None = None) -> TrackResult:
         color = self.color if color is None else _check_color(color)
@@ -460,8 +459,7 @@ class Tracker:
         started = time.perf_counter()
         around, chooser = self.state, None
         for stage in self.stages:
-            if (chosen := stage.choose_search(image, self.state, self.track_state == TrackState.LOST,
-                                              self._confidence)) is not None:
+            if (chosen := stage.choose_search(image, self.state, self.track_state == TrackState.LOST)) is not None:
                 around, chooser = list(chosen), stage
                 break
         crop = sample_target(image, around, self.config.search_factor, self.config.search_size)
@@ -487,12 +485,12 @@ class Tracker:
         on_target = self._settings.confidence.on_target
         confidence = on_target.confidence(features) if on_target is not None else score
         if chooser is None:
-            self.state, self._confidence = box, confidence
+            self.state = box
             self._update_confidence_state(confidence)
         elif chooser.verified(confidence, self._settings.confidence.found_score):
             # A re-detection candidate the stage took: a LOST track is TRACKING again only once a search
             # around it agrees (the next frame's).
-            self.state, self._confidence = box, confidence
+            self.state = box
         self.timing = TrackTiming(cropped - started, predicted - cropped, time.perf_counter() - predicted)
         return TrackResult(tuple(self.state), score, self.track_state, confidence,
                            self.redetects and self.track_state == TrackState.LOST, tuple(features))
