@@ -154,3 +154,14 @@ def test_the_evidence_tells_the_target_from_a_flat_place_and_a_look_alike():
     peak, raw_peak, rival = score_map_evidence(score_map, window)
     assert peak == raw_peak == pytest.approx(float(score_map.max())) and 0.0 <= rival <= 1.0
 
+
+
+def test_the_logistic_fit_recovers_the_model_that_drew_the_labels():
+    from dptracker_core.eval.fit_confidence import fit_logistic
+
+    rng = np.random.default_rng(3)
+    features = rng.normal(size=(20000, 3)) * [1.0, 0.2, 5.0] + [0.0, 1.0, -2.0]
+    weights, bias = np.array([2.0, -4.0, 0.3]), 0.5
+    labels = rng.random(20000) < 1.0 / (1.0 + np.exp(-(features @ weights + bias)))
+    fitted, fitted_bias = fit_logistic(features, labels.astype(float), np.ones(20000))
+    assert fitted == pytest.approx(weights, rel=0.1) and fitted_bias == pytest.approx(bias, abs=0.3)

@@ -11,7 +11,7 @@ the frame interval, as in ``dptracker_ros.demo.follow`` (a command older than it
 counts as zero). Three timings: the command answers the previous frame; one frame later; two frames
 later with every third frame dropped (a loaded machine). One JSON line per seed and timing: the share
 of frames centred (within its WITHIN_WIDTHS) closed and open loop, the largest distance (image
-widths), LOST frames, the lowest peak score, the largest |pan| and |tilt| (rad).
+widths), LOST frames, the lowest confidence (what the state follows), the largest |pan| and |tilt| (rad).
 
 test/test_follow_demo.py flies a seed that is never LOST in any timing, so that the test measures
 the loop rather than the model's margin on a hard flight; rerun this when the bundled weights change.
@@ -42,7 +42,7 @@ def replay(sequence: NightSequence, tracker: Tracker, rate: float, late: int, dr
     pan = tilt = 0.0
     commands = {}          # frame index a command answers -> (pan rate, tilt rate)
     newest = None          # (frame before which it arrived, rates): the command the head acts on
-    boxes, angles, scores, lost = [], [], [], 0
+    boxes, angles, confidences, lost = [], [], [], 0
     for index in range(len(sequence)):
         if index:
             arrived = index - 1 - late
@@ -60,7 +60,7 @@ def replay(sequence: NightSequence, tracker: Tracker, rate: float, late: int, dr
         if drop_every and index % drop_every == 0:
             continue
         result = tracker.track(image, color="rgb")
-        scores.append(result.score)
+        confidences.append(result.confidence)
         if result.state != TrackState.TRACKING:
             lost += 1
             continue
@@ -72,7 +72,7 @@ def replay(sequence: NightSequence, tracker: Tracker, rate: float, late: int, dr
     return {"late_frames": late, "drop_every": drop_every,
             "closed_loop_within": float((closed <= follow.WITHIN_WIDTHS).mean()),
             "open_loop_within": float((still <= follow.WITHIN_WIDTHS).mean()),
-            "largest_distance": float(closed.max()), "lost_frames": lost, "lowest_score": float(min(scores)),
+            "largest_distance": float(closed.max()), "lost_frames": lost, "lowest_confidence": float(min(confidences)),
             "largest_pan": max(a for a, _ in angles), "largest_tilt": max(t for _, t in angles)}
 
 
