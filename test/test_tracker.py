@@ -16,6 +16,8 @@ from dptracker_core.model.reference import reference_model, reference_path, run_
 from dptracker_core.tracker import (
     AppearanceConfig,
     ConfidenceConfig,
+    OnTargetModel,
+    RedetectionConfig,
     SizeUpdateConfig,
     Stage,
     Tracker,
@@ -27,6 +29,7 @@ from dptracker_core.tracker import (
     set_torch_threads,
     stored_tracker_settings,
     tracker_settings_from_flat,
+    with_redetection,
 )
 from dptracker_core.tracker.postprocess import bound_size, clip_box, damp_aspect, damp_size
 from dptracker_core.tracker.tracker import REMOVED_OPTIONS
@@ -425,12 +428,19 @@ def test_appearance_scale_min_match_steps_only_where_the_template_still_matches(
 
 
 # The bundled checkpoint's settings as it stores them (flat), and the stages they are.
+BUNDLED_ON_TARGET = OnTargetModel((1.17554, 1.79978, -0.887699, 1.55886, 3.59015, -0.923044, -0.725248), -2.26875)
 BUNDLED_FLAT = {"size_update_rate": 0.1, "appearance_weight": 3.0, "appearance_scale_step": 0.03,
                 "appearance_scale_min_match": 0.5, "max_size_change": 2.0, "appearance_centre_rate": 1.0,
-                "appearance_centre_min_match": 0.7}
+                "appearance_centre_min_match": 0.7, "on_target_weights": list(BUNDLED_ON_TARGET.weights),
+                "on_target_bias": BUNDLED_ON_TARGET.bias, "lost_score": 0.5, "found_score": 0.7,
+                "redetection": True}
 BUNDLED_STAGES = (SizeUpdateConfig(rate=0.1, max_change=2.0),
                   AppearanceConfig(weight=3.0, scale_step=0.03, scale_min_match=0.5, centre_rate=1.0,
-                                   centre_min_match=0.7))
+                                   centre_min_match=0.7),
+                  RedetectionConfig())
+BUNDLED_CONFIDENCE = ConfidenceConfig(lost_score=0.5, found_score=0.7, on_target=BUNDLED_ON_TARGET)
+# The confidence state of the tracker before its on-target model: the peak score, 0.25 / 0.4.
+PEAK_SCORE_STATE = ConfidenceConfig()
 # Every option of the core, the confidence state and both stages off its default (with the bound tight
 # enough to act after the appearance scale search).
 EVERY_OPTION = {"aspect_update_rate": 0.5, "appearance_blur": 1.0, "max_size_change": 1.05, "lost_score": 0.3,
@@ -440,14 +450,18 @@ EVERY_OPTION = {"aspect_update_rate": 0.5, "appearance_blur": 1.0, "max_size_cha
 @pytest.mark.parametrize("name,overrides", [("stored", {}), ("every_option", EVERY_OPTION)])
 def test_the_bundled_settings_give_the_boxes_of_the_flat_tracker(name, overrides):
     """Boxes, scores and states of the bundled model on a synthetic night flight, recorded with the tracker
-    before its stages (one flat TrackerConfig; commit c84cf0a, torch fp32, one thread)."""
+    before its stages (one flat TrackerConfig; commit c84cf0a, torch fp32, one thread): the same without
+    re-detection and with the peak score's state, which is what that tracker had."""
     from dptracker_core.assets import bundled_checkpoint
     from dptracker_core.synthetic import NightSequence, NightSequenceConfig
 
     expected = np.loadtxt(pathlib.Path(__file__).with_name("data") / "bundled_settings" / f"night_{name}.txt",
                           delimiter=",")
     sequence = NightSequence(NightSequenceConfig(width=320, height=240, num_frames=len(expected), seed=3))
-    settings = stored_tracker_settings(bundled_checkpoint("t"), **overrides)
+    settings = with_redetection(stored_tracker_settings(bundled_checkpoint("t"), **overrides), False)
+    settings = dataclasses.replace(settings, confidence=dataclasses.replace(
+        PEAK_SCORE_STATE, **{name: overrides[name] for name in ("lost_score", "found_score", "lost_frames")
+                             if name in overrides}))
     tracker = Tracker.from_checkpoint(bundled_checkpoint("t"), backend="torch", settings=settings)
     init_box = [float(v) for v in sequence.boxes[0]]
     tracker.initialize(sequence.frame(0), init_box)
@@ -524,12 +538,12 @@ def test_the_shipped_checkpoints_flat_settings_load_as_the_stages():
     from dptracker_core.model import read_checkpoint
 
     assert read_checkpoint(bundled_checkpoint("t"))["tracker"] == BUNDLED_FLAT
-    bundled = TrackerSettings(stages=BUNDLED_STAGES)
+    bundled = TrackerSettings(confidence=BUNDLED_CONFIDENCE, stages=BUNDLED_STAGES)
     assert stored_tracker_settings(bundled_checkpoint("t")) == bundled
     assert tracker_settings_from_flat(BUNDLED_FLAT) == bundled
     # The evaluation's size study: the network's size every frame, the bound kept.
     assert tracker_settings_from_flat({**BUNDLED_FLAT, "size_update_rate": 1.0}).stages == (
-        SizeUpdateConfig(max_change=2.0), BUNDLED_STAGES[1])
+        SizeUpdateConfig(max_change=2.0), *BUNDLED_STAGES[1:])
     assert tracker_settings_from_flat({"search_factor": 5.0, "lost_frames": 7}) == TrackerSettings(
         TrackerConfig(search_factor=5.0), ConfidenceConfig(lost_frames=7))
 
