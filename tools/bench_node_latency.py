@@ -177,11 +177,31 @@ def back_in_tracking(bench: Bench, scene: LeavingTarget, published: int, rate: f
         for index in range(back, min(published, back + scene.visible)):
             track, truth = by_index.get(index), scene.box(index)
             if track is not None and track.state == Track.STATE_TRACKING and truth is not None \
-                    and overlap_ratio(np.array([truth]), np.array([[track.x, track.y, track.width, track.height]]))[0] >= 0.3:
+                    and on_target(track, truth):
                 found = (index - back) / rate
                 break
         delays.append(found)
     return delays
+
+
+def timeline(bench: Bench, scene: LeavingTarget, published: int) -> str:
+    by_index = {index: track for index, track in bench.indexed_tracks}
+    marks = []
+    for index in range(published):
+        track, truth = by_index.get(index), scene.box(index)
+        if track is None:
+            marks.append(" ")
+        elif truth is None:
+            marks.append("_")
+        elif track.state == Track.STATE_LOST:
+            marks.append("L")
+        else:
+            marks.append("T" if on_target(track, truth) else "x")
+    return "".join(marks)
+
+
+def on_target(track: Track, truth) -> bool:
+    return overlap_ratio(np.array([truth]), np.array([[track.x, track.y, track.width, track.height]]))[0] >= 0.3
 
 
 def run(bench: Bench, node: subprocess.Popen, args, launched: float) -> int:
@@ -255,6 +275,8 @@ def run(bench: Bench, node: subprocess.Popen, args, launched: float) -> int:
               + ", ".join("never" if d is None else f"{d:.1f}" for d in delays))
         print(f"Tracks LOST: {states.count(Track.STATE_LOST)}, of them searching: "
               f"{sum(t.searching for _, t in bench.indexed_tracks)}; TRACKING: {states.count(Track.STATE_TRACKING)}")
+        print("per frame (T: TRACKING on the target, x: TRACKING off it, L: LOST, _: the target away, "
+              "' ': no Track): " + timeline(bench, scene, published))
     print(f"node RSS: {rss_before / 2**20:.1f} MiB after init, {(rss_warm or rss_after) / 2**20:.1f} MiB at 5 s "
           f"(frame buffer full), {rss_after / 2**20:.1f} MiB after the run")
     return 0

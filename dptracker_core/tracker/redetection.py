@@ -19,6 +19,7 @@ Each frame still runs the network once, so a LOST frame costs a tracking frame p
 """
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 from collections.abc import Sequence
@@ -75,6 +76,8 @@ def _peaks(correlation: np.ndarray, reach: int, floor: float, count: int) -> lis
 
 # The share of the first frame's box, about its centre, that is matched (its sides').
 INNER = 0.7
+# The last TRACKING frames whose box sizes give a candidate's size (their median).
+TRACKED_SIZES = 15
 
 
 class Redetection(Stage):
@@ -84,7 +87,7 @@ class Redetection(Stage):
         self.config = config
         self._template: np.ndarray | None = None   # the first frame's target's inner part, float colour
         self._template_size = (1.0, 1.0)           # and its width and height
-        self._tracked_size = (1.0, 1.0)            # the box's width and height at the last TRACKING frame
+        self._tracked_sizes: collections.deque = collections.deque(maxlen=TRACKED_SIZES)   # (w, h) while TRACKING
         self._lost_frames = 0
         self._rejected: list[tuple[float, float, int]] = []   # centre x, y and the frame it was rejected
         self._grid_index = 0
@@ -100,7 +103,7 @@ class Redetection(Stage):
         x2, y2 = min(width, max(x1 + 1, math.ceil(x + w))), min(height, max(y1 + 1, math.ceil(y + h)))
         self._template = image[y1:y2, x1:x2].astype(np.float32)
         self._template_size = (float(w), float(h))
-        self._tracked_size = (float(box[2]), float(box[3]))
+        self._tracked_sizes = collections.deque([(float(box[2]), float(box[3]))], maxlen=TRACKED_SIZES)
         self._lost_frames, self._rejected, self._grid_index, self._frame = 0, [], 0, 0
 
     def choose_search(self, image: np.ndarray, box: Sequence[float], lost: bool) -> Sequence[float] | None:
@@ -108,15 +111,15 @@ class Redetection(Stage):
         self._searched = None
         if not lost:
             self._lost_frames = 0
-            self._tracked_size = (box[2], box[3])
+            self._tracked_sizes.append((box[2], box[3]))
             return None
         self._lost_frames += 1
         if self._lost_frames % self.config.every:
             return None
         self._rejected = [r for r in self._rejected if self._frame - r[2] <= self.config.retry_frames]
-        # Candidates at the size the target had while TRACKING: a LOST box's size follows whatever the
-        # network sees in its crop.
-        w, h = self._tracked_size
+        # Candidates at the size the target had while TRACKING: the median of the last frames', since the
+        # few frames before a track turns LOST already follow whatever the network sees without its target.
+        w, h = np.median(np.array(self._tracked_sizes), axis=0)
         sized = [box[0] + box[2] / 2 - w / 2, box[1] + box[3] / 2 - h / 2, w, h]
         best = self._best_candidate(image, sized)
         centre, scale = (best[1], best[2]) if best else (self._next_grid_centre(image, sized), 1.0)

@@ -1,18 +1,20 @@
 """A camera stream whose target leaves the view and comes back elsewhere: for the re-detection's node
 test and node benchmark (tools/bench_node_latency.py --leaving).
 
-A textured square moves slowly over dark sensor noise (640x480 bgr8). Every cycle it is in view for
+A textured square sways slowly over dark sensor noise (640x480 bgr8). Every cycle it is in view for
 ``visible`` frames, then away for ``away`` frames, then back at the next of ``PLACES``, each far outside
 the search region around where it left.
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 HEIGHT, WIDTH = 480, 640
 SIDE = 56
 PLACES = ((300, 200), (70, 360), (480, 60), (90, 80), (460, 330))   # top-left corners, in turn
-STEP_PX = 3   # per frame, to the right
+SWAY_PX, SWAY_FRAMES = 60, 15   # it sways left and right by up to this much, in about 6 x this many frames
 
 
 def target_texture() -> np.ndarray:
@@ -31,7 +33,7 @@ class LeavingTarget:
         if phase >= self.visible:
             return None
         x, y = PLACES[cycle % len(PLACES)]
-        return x + STEP_PX * phase, y
+        return x + round(SWAY_PX * math.sin(phase / SWAY_FRAMES)), y
 
     def box(self, index: int) -> tuple[float, float, float, float] | None:
         corner = self.corner(index)
