@@ -44,8 +44,13 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_srvs.srv import Trigger
 
 from dptracker_core.assets import bundled_checkpoint
-from dptracker_core.tracker import (ConfidenceConfig, Tracker, set_torch_threads, stored_tracker_settings,
-                                    with_redetection)
+from dptracker_core.tracker import (
+    ConfidenceConfig,
+    Tracker,
+    set_torch_threads,
+    stored_tracker_settings,
+    with_redetection,
+)
 from dptracker_core.tracker.paths import inference_threads
 from dptracker_interfaces.msg import Track, TrackError
 from dptracker_interfaces.srv import InitTrack
@@ -263,7 +268,8 @@ class TrackerNode(LifecycleNode):
         return core.Settings(
             confidence=dataclasses.replace(self._stored_confidence, lost_frames=self._params["lost_frames"],
                                            **dict(zip(("lost_score", "found_score"),
-                                                      confidence_thresholds(self._params, self._stored_confidence)))),
+                                                      confidence_thresholds(self._params, self._stored_confidence),
+                                                      strict=True))),
             cle_threshold=self._params["cle_threshold"], publish_debug_image=self._params["publish_debug_image"])
 
     def _check_undeclared_parameters(self, parameter_list) -> None:

@@ -5,6 +5,7 @@ import math
 import pytest
 
 from dptracker_ros.demo.leaving_target import SIDE, LeavingTarget
+
 from node_harness import NodeProcess, RosPeer
 
 pytestmark = pytest.mark.ros
@@ -19,8 +20,8 @@ def first_frame_tracked(peer: RosPeer, node: NodeProcess):
     for _ in range(10):
         first = peer.image_message(SCENE.frame(0))
         peer.image_publisher.publish(first)
-        if peer.spin_until(lambda: any(t.header.stamp == first.header.stamp for t in peer.tracks), 3.0,
-                           "the first frame's Track", node, fail=False):
+        if peer.spin_until(lambda stamp=first.header.stamp: any(t.header.stamp == stamp for t in peer.tracks),
+                           3.0, "the first frame's Track", node, fail=False):
             return first
     pytest.fail(f"no Track for the first frame in 30 s:\n{node.output()}")
 

@@ -11,8 +11,17 @@ import pytest
 import torch
 
 from dptracker_core.model.head import HeadPeak
-from dptracker_core.tracker import (FEATURE_NAMES, ConfidenceConfig, OnTargetModel, RedetectionConfig, Tracker,
-                                    TrackerSettings, TrackState, tracker_settings_from_flat, with_redetection)
+from dptracker_core.tracker import (
+    FEATURE_NAMES,
+    ConfidenceConfig,
+    OnTargetModel,
+    RedetectionConfig,
+    Tracker,
+    TrackerSettings,
+    TrackState,
+    tracker_settings_from_flat,
+    with_redetection,
+)
 from dptracker_core.tracker.confidence import TargetEvidence, score_map_evidence
 
 SIZE = 40

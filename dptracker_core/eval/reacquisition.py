@@ -68,8 +68,9 @@ def reacquisition(sequences, results_dir) -> Reacquisition:
 
 def reacquisition_table(set_name: str, sequences, folders) -> str:
     """A markdown table, one row per tracker result folder."""
-    rows = [f"| {set_name} | returns | re-acquired within 1 s | look-alike re-acquisitions | "
-            "ms per frame LOST | ms per frame TRACKING |", "|---|---|---|---|---|---|"]
+    header = (f"| {set_name} | returns | re-acquired within 1 s | look-alike re-acquisitions | "
+              "ms per frame LOST | ms per frame TRACKING |")
+    rows = [header, "|---|---|---|---|---|---|"]
     for folder in folders:
         r = reacquisition(sequences, folder)
         rows.append(f"| {folder.name} | {r.returns} | {r.reacquired} ({r.reacquired_share:.0%}) | {r.look_alike} | "

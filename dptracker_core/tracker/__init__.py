@@ -20,9 +20,9 @@ from .tracker import (
 )
 
 __all__ = [
+    "FEATURE_NAMES",
     "AppearanceConfig",
     "ConfidenceConfig",
-    "FEATURE_NAMES",
     "InferenceBackend",
     "OnTargetModel",
     "PreparedBackend",

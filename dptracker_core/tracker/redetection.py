@@ -6,7 +6,7 @@ LOST, ``Redetection`` has one frame in ``every`` searched around a candidate ins
 
 1. **Candidates, cheaply**: the inner part of the first frame's target, in colour, matched (OpenCV's
    normalised cross-correlation) over the whole frame reduced so that the box's shorter side is ``match_side``
-   pixels, at a few scales; the best places, one per box-sized neighbourhood, that neither the search
+   pixels, at a few sizes about the box's at the last confident frame; the best places, one per box-sized neighbourhood, that neither the search
    around the last box covers nor a recent verification rejected. Where there is none, the next crop of
    a coarse grid over the frame.
 2. **Verification by the network**: that frame's search crop is centred on the candidate and the box is
@@ -19,7 +19,6 @@ Each frame still runs the network once, so a LOST frame costs a tracking frame p
 """
 from __future__ import annotations
 
-import collections
 import dataclasses
 import math
 from collections.abc import Sequence
@@ -42,8 +41,9 @@ class RedetectionConfig:
     min_match: float = 0.3
     # The box's shorter side, in pixels of the reduced frame the template is matched over.
     match_side: int = 12
-    # Sizes the template is matched at, as factors of the box's at the last TRACKING frame; a candidate
-    # is searched for at the size it matched best at (a target comes back nearer or farther).
+    # Sizes the template is matched at, as factors of the box's at the last confident frame (one whose
+    # on-target confidence reached the found threshold); a candidate is searched for at the size it
+    # matched best at (a target comes back nearer or farther).
     scales: tuple[float, ...] = (0.5, 0.7, 1.0, 1.4, 2.0)
     # Frames during which a place the network rejected is not a candidate again.
     retry_frames: int = 10
@@ -76,8 +76,6 @@ def _peaks(correlation: np.ndarray, reach: int, floor: float, count: int) -> lis
 
 # The share of the first frame's box, about its centre, that is matched (its sides').
 INNER = 0.7
-# The last TRACKING frames whose box sizes give a candidate's size (their median).
-TRACKED_SIZES = 15
 
 
 class Redetection(Stage):
@@ -87,7 +85,7 @@ class Redetection(Stage):
         self.config = config
         self._template: np.ndarray | None = None   # the first frame's target's inner part, float colour
         self._template_size = (1.0, 1.0)           # and its width and height
-        self._tracked_sizes: collections.deque = collections.deque(maxlen=TRACKED_SIZES)   # (w, h) while TRACKING
+        self._confident_size = (1.0, 1.0)   # the box's width and height at the last confident frame
         self._lost_frames = 0
         self._rejected: list[tuple[float, float, int]] = []   # centre x, y and the frame it was rejected
         self._grid_index = 0
@@ -103,7 +101,7 @@ class Redetection(Stage):
         x2, y2 = min(width, max(x1 + 1, math.ceil(x + w))), min(height, max(y1 + 1, math.ceil(y + h)))
         self._template = image[y1:y2, x1:x2].astype(np.float32)
         self._template_size = (float(w), float(h))
-        self._tracked_sizes = collections.deque([(float(box[2]), float(box[3]))], maxlen=TRACKED_SIZES)
+        self._confident_size = (float(box[2]), float(box[3]))
         self._lost_frames, self._rejected, self._grid_index, self._frame = 0, [], 0, 0
 
     def choose_search(self, image: np.ndarray, box: Sequence[float], lost: bool) -> Sequence[float] | None:
@@ -111,20 +109,22 @@ class Redetection(Stage):
         self._searched = None
         if not lost:
             self._lost_frames = 0
-            self._tracked_sizes.append((box[2], box[3]))
             return None
         self._lost_frames += 1
         if self._lost_frames % self.config.every:
             return None
         self._rejected = [r for r in self._rejected if self._frame - r[2] <= self.config.retry_frames]
-        # Candidates at the size the target had while TRACKING: the median of the last frames', since the
-        # few frames before a track turns LOST already follow whatever the network sees without its target.
-        w, h = np.median(np.array(self._tracked_sizes), axis=0)
+        # Candidates at the target's size at the last confident frame: the frames after it, up to LOST,
+        # follow whatever the network sees without its target.
+        w, h = self._confident_size
         sized = [box[0] + box[2] / 2 - w / 2, box[1] + box[3] / 2 - h / 2, w, h]
-        best = self._best_candidate(image, sized)
-        centre, scale = (best[1], best[2]) if best else (self._next_grid_centre(image, sized), 1.0)
+        centre, scale = self._best_candidate(image, sized) or (self._next_grid_centre(image, sized), 1.0)
         self._searched = centre
         return [centre[0] - scale * w / 2, centre[1] - scale * h / 2, scale * w, scale * h]
+
+    def finish(self, box: Sequence[float], confident: bool) -> None:
+        if confident:
+            self._confident_size = (box[2], box[3])
 
     def verified(self, confidence: float, found_score: float) -> bool:
         searched, self._searched = self._searched, None
@@ -146,8 +146,8 @@ class Redetection(Stage):
             return True
         return any(math.hypot(centre[0] - x, centre[1] - y) < size for x, y, _ in self._rejected)
 
-    def _best_candidate(self, image: np.ndarray, box: Sequence[float]) -> tuple | None:
-        """``(match, centre, scale)`` of the best-matching place that no search covers; None without one."""
+    def _best_candidate(self, image: np.ndarray, box: Sequence[float]) -> tuple[tuple[float, float], float] | None:
+        """The best-matching place that no search covers, and the scale it matched at; None without one."""
         reduction = max(1.0, min(box[2], box[3]) / self.config.match_side)
         height, width = image.shape[:2]
         small = cv2.resize(image, (max(1, round(width / reduction)), max(1, round(height / reduction))),
@@ -167,9 +167,9 @@ class Redetection(Stage):
             for value, row, column in _peaks(correlation, max(1, min(tw, th) // 2), self.config.min_match,
                                              self.CANDIDATES_PER_SCALE):
                 candidates.append((value, ((column + tw / 2) * reduction, (row + th / 2) * reduction), scale))
-        for value, centre, scale in sorted(candidates, key=lambda c: -c[0]):
+        for _, centre, scale in sorted(candidates, key=lambda c: -c[0]):
             if not self._covered(centre, box):
-                return value, centre, scale
+                return centre, scale
         return None
 
     def _next_grid_centre(self, image: np.ndarray, box: Sequence[float]) -> tuple[float, float]:

@@ -29,11 +29,11 @@ from ..crop import normalize, sample_target
 from ..model import CheckpointError, DPTracker, build_model, load_checkpoint, read_checkpoint
 from ..model.config import PATCH_SIZE, SEARCH_FACTOR, SEARCH_SIZE, TEMPLATE_FACTOR, TEMPLATE_SIZE
 from .backends import InferenceBackend, TorchBackend
+from .confidence import OnTargetModel, TargetEvidence
 from .paths import AUTO, InferencePath, choose_path, inference_threads
 from .postprocess import clip_box, hann_window, map_box_back
-from .registry import cache_folder, cache_problem, create_backend, graph_kind
-from .confidence import OnTargetModel, TargetEvidence
 from .redetection import RedetectionConfig
+from .registry import cache_folder, cache_problem, create_backend, graph_kind
 from .stages import AppearanceConfig, Search, SizeUpdateConfig, StageConfig
 
 
@@ -491,6 +491,9 @@ class Tracker:
             # A re-detection candidate the stage took: a LOST track is TRACKING again only once a search
             # around it agrees (the next frame's).
             self.state = box
+        confident = chooser is None and confidence >= self._settings.confidence.found_score
+        for stage in self.stages:
+            stage.finish(self.state, confident)
         self.timing = TrackTiming(cropped - started, predicted - cropped, time.perf_counter() - predicted)
         return TrackResult(tuple(self.state), score, self.track_state, confidence,
                            self.redetects and self.track_state == TrackState.LOST, tuple(features))
