@@ -5,10 +5,10 @@ target that comes back elsewhere (out of view and back, behind a building) is ne
 LOST, ``Redetection`` has one frame in ``every`` searched around a candidate instead:
 
 1. **Candidates, cheaply**: the inner part of the first frame's target, in colour, matched (OpenCV's
-   normalised cross-correlation) over the whole frame reduced so that the box's shorter side is ``match_side``
-   pixels, at a few sizes about the box's at the last confident frame; the best places, one per box-sized neighbourhood, that neither the search
-   around the last box covers nor a recent verification rejected. Where there is none, the next crop of
-   a coarse grid over the frame.
+   normalised cross-correlation) over the whole frame reduced so that the box's shorter side is
+   ``match_side`` pixels, at a few sizes about the box's at the last TRACKING frame; the best places,
+   one per box-sized neighbourhood, that neither the search around the last box covers nor a recent
+   verification rejected. Where there is none, the next crop of a coarse grid over the frame.
 2. **Verification by the network**: that frame's search crop is centred on the candidate and the box is
    taken only where the on-target confidence reaches ``found_score``; otherwise the box stays where it
    was and the place is not tried again for ``retry_frames`` frames. A taken box is searched around at
@@ -41,9 +41,8 @@ class RedetectionConfig:
     min_match: float = 0.3
     # The box's shorter side, in pixels of the reduced frame the template is matched over.
     match_side: int = 12
-    # Sizes the template is matched at, as factors of the box's at the last confident frame (one whose
-    # on-target confidence reached the found threshold); a candidate is searched for at the size it
-    # matched best at (a target comes back nearer or farther).
+    # Sizes the template is matched at, as factors of the box's at the last TRACKING frame; a candidate
+    # is searched for at the size it matched best at (a target comes back nearer or farther).
     scales: tuple[float, ...] = (0.5, 0.7, 1.0, 1.4, 2.0)
     # Frames during which a place the network rejected is not a candidate again.
     retry_frames: int = 10
@@ -85,7 +84,7 @@ class Redetection(Stage):
         self.config = config
         self._template: np.ndarray | None = None   # the first frame's target's inner part, float colour
         self._template_size = (1.0, 1.0)           # and its width and height
-        self._confident_size = (1.0, 1.0)   # the box's width and height at the last confident frame
+        self._tracked_size = (1.0, 1.0)   # the box's width and height at the last TRACKING frame
         self._lost_frames = 0
         self._rejected: list[tuple[float, float, int]] = []   # centre x, y and the frame it was rejected
         self._grid_index = 0
@@ -101,7 +100,7 @@ class Redetection(Stage):
         x2, y2 = min(width, max(x1 + 1, math.ceil(x + w))), min(height, max(y1 + 1, math.ceil(y + h)))
         self._template = image[y1:y2, x1:x2].astype(np.float32)
         self._template_size = (float(w), float(h))
-        self._confident_size = (float(box[2]), float(box[3]))
+        self._tracked_size = (float(box[2]), float(box[3]))
         self._lost_frames, self._rejected, self._grid_index, self._frame = 0, [], 0, 0
 
     def choose_search(self, image: np.ndarray, box: Sequence[float], lost: bool) -> Sequence[float] | None:
@@ -109,22 +108,19 @@ class Redetection(Stage):
         self._searched = None
         if not lost:
             self._lost_frames = 0
+            self._tracked_size = (box[2], box[3])
             return None
         self._lost_frames += 1
         if self._lost_frames % self.config.every:
             return None
         self._rejected = [r for r in self._rejected if self._frame - r[2] <= self.config.retry_frames]
-        # Candidates at the target's size at the last confident frame: the frames after it, up to LOST,
-        # follow whatever the network sees without its target.
-        w, h = self._confident_size
+        # Candidates at the size the box had at the last TRACKING frame: a LOST box's size follows whatever
+        # the network sees in its crop.
+        w, h = self._tracked_size
         sized = [box[0] + box[2] / 2 - w / 2, box[1] + box[3] / 2 - h / 2, w, h]
         centre, scale = self._best_candidate(image, sized) or (self._next_grid_centre(image, sized), 1.0)
         self._searched = centre
         return [centre[0] - scale * w / 2, centre[1] - scale * h / 2, scale * w, scale * h]
-
-    def finish(self, box: Sequence[float], confident: bool) -> None:
-        if confident:
-            self._confident_size = (box[2], box[3])
 
     def verified(self, confidence: float, found_score: float) -> bool:
         searched, self._searched = self._searched, None

@@ -4,8 +4,8 @@
 ``choose_search`` on where to search (before the crop: re-detection searches elsewhere while LOST),
 ``adjust_window`` on the window that picks the score map's peak (before the network),
 ``adjust_box`` on the network's box mapped back to the image, and ``constrain_box`` once every stage
-has adjusted the box (before the official clipping); ``finish`` ends the frame. A bound therefore
-holds whatever the stages before it did, and each hook is one call per stage and frame.
+has adjusted the box (before the official clipping). A bound therefore holds whatever the stages
+before it did, and each hook is one call per stage and frame.
 
 A stage is written as its frozen config (``SizeUpdateConfig``, ``AppearanceConfig``, ``redetection.RedetectionConfig``), whose
 ``new_stage()`` makes the stage that keeps one track's state. A config that would change nothing is
@@ -54,10 +54,6 @@ class Stage:
         """Before the crop: a box to search around this frame instead of the track's ``box`` (None: around
         ``box``, as the official tracker). The first stage that names one verifies it."""
         return None
-
-    def finish(self, box: Sequence[float], confident: bool) -> None:
-        """After the frame: the track's box, and whether its on-target confidence reached the found
-        threshold."""
 
     def verified(self, confidence: float, found_score: float) -> bool:
         """After the network, to the stage whose ``choose_search`` chose this frame's search: whether the

@@ -491,9 +491,6 @@ class Tracker:
             # A re-detection candidate the stage took: a LOST track is TRACKING again only once a search
             # around it agrees (the next frame's).
             self.state = box
-        confident = chooser is None and confidence >= self._settings.confidence.found_score
-        for stage in self.stages:
-            stage.finish(self.state, confident)
         self.timing = TrackTiming(cropped - started, predicted - cropped, time.perf_counter() - predicted)
         return TrackResult(tuple(self.state), score, self.track_state, confidence,
                            self.redetects and self.track_state == TrackState.LOST, tuple(features))
