@@ -134,5 +134,7 @@ def test_gone_sets_are_written_only_when_asked(tmp_path):
 def test_the_summary_gives_the_confidence_auc_of_trackers_with_scores():
     metrics = {name: {"success": 50.0, "precision": 60.0, "per_sequence": {"s0": {"success": 50.0}}}
                for name in ("kept", "CSRT")}
-    table = bundled.per_sequence_table("ValGone", metrics, {"kept": 0.8124, "CSRT": float("nan")})
+    table = bundled.per_sequence_table("ValGone", metrics, {"score": {"kept": 0.6341, "CSRT": float("nan")},
+                                                              "confidence": {"kept": 0.8124}})
+    assert "| **score ROC AUC** | 0.634 | – |" in table.splitlines()
     assert "| **confidence ROC AUC** | 0.812 | – |" in table.splitlines()

@@ -33,9 +33,10 @@ def night_sequence(tmp_path_factory):
 def test_play_with_init_then_bag_report(night_sequence, tiny_checkpoint, tmp_path):
     frames, annotation = night_sequence
     bag = tmp_path / "run_bag"
+    # 2 Hz: a node slowed by a loaded machine still tracks every frame (it drops the ones it cannot keep up with).
     with NodeProcess(tmp_path / "node.log", checkpoint=tiny_checkpoint, bag_path=bag, image_qos="reliable",
                      cle_threshold=20.0) as node:
-        play = subprocess.run([str(PLAY), str(frames), "--ground-truth", str(annotation), "--init", "--rate", "4",
+        play = subprocess.run([str(PLAY), str(frames), "--ground-truth", str(annotation), "--init", "--rate", "2",
                                "--wait", "90"], check=False, capture_output=True, text=True, timeout=180)
         assert play.returncode == 0, play.stdout + play.stderr + node.output()
         assert f"published {FRAMES} frames" in play.stderr

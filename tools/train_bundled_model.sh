@@ -60,6 +60,6 @@ wait "$cutouts"
 RESULT="$OUT/dptracker_t_bundled.pth"
 [ "${REPLACE_SHIPPED:-0}" = 1 ] && RESULT="$SHIPPED"
 export_weights "$RESULT" \
-    "{'size_update_rate': 0.1, 'appearance_weight': 3.0, 'appearance_scale_step': 0.03, 'appearance_scale_min_match': 0.5, 'max_size_change': 2.0, 'appearance_centre_rate': 1.0, 'appearance_centre_min_match': 0.7}" \
+    "{'size_update_rate': 0.1, 'appearance_weight': 3.0, 'appearance_scale_step': 0.03, 'appearance_scale_min_match': 0.5, 'max_size_change': 2.0, 'appearance_centre_rate': 1.0, 'appearance_centre_min_match': 0.7, 'on_target_weights': [1.17554, 1.79978, -0.887699, 1.55886, 3.59015, -0.923044, -0.725248], 'on_target_bias': -2.26875, 'lost_score': 0.5, 'found_score': 0.7, 'redetection': True}" \
     "$OUT/mixture/checkpoints/last.pth.tar" "$OUT/cutouts/checkpoints/last.pth.tar"
 echo "$RESULT"
