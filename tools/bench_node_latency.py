@@ -34,7 +34,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import Image
 
-from dptracker_core.geometry import overlap_ratio
+from dptracker_core.eval.confidence import on_target as frames_on_target
 from dptracker_interfaces.msg import Track
 from dptracker_interfaces.srv import InitTrack
 from dptracker_ros.demo.leaving_target import PLACES, LeavingTarget
@@ -201,7 +201,8 @@ def timeline(bench: Bench, scene: LeavingTarget, published: int) -> str:
 
 
 def on_target(track: Track, truth) -> bool:
-    return overlap_ratio(np.array([truth]), np.array([[track.x, track.y, track.width, track.height]]))[0] >= 0.3
+    """The evaluation's rule (IoU >= 0.3 with the ground truth), for one Track."""
+    return bool(frames_on_target(np.array([truth]), np.array([[track.x, track.y, track.width, track.height]]))[0])
 
 
 def run(bench: Bench, node: subprocess.Popen, args, launched: float) -> int:

@@ -40,23 +40,29 @@ def on_target(ground_truth, boxes) -> np.ndarray:
     return hits
 
 
-def confidence_frames(sequences, results_dir, column: str = "score") -> tuple[np.ndarray, np.ndarray]:
-    """Pooled ``(values of column, on_target)`` of every frame but the first of the sequences with a frame
-    record (``results.read_frames``)."""
+def frame_values(sequences, results_dir, columns) -> tuple[np.ndarray, np.ndarray]:
+    """Pooled ``(values (N, len(columns)), on_target (N,))`` of every frame but the first of the
+    sequences with a frame record (``results.read_frames``)."""
     values, hits = [], []
     for sequence in sequences:
         frames = read_frames(results_dir, sequence.name)
         if frames is None:
             continue
         boxes = read_boxes(result_path(results_dir, sequence.name))
-        if not len(frames[column]) == len(boxes) == len(sequence):
-            raise ResultFileError(f"{frames_path(results_dir, sequence.name)}: {len(frames[column])} frames and "
+        if not len(frames[columns[0]]) == len(boxes) == len(sequence):
+            raise ResultFileError(f"{frames_path(results_dir, sequence.name)}: {len(frames[columns[0]])} frames and "
                                   f"{len(boxes)} boxes for {len(sequence)} frames")
-        values.append(frames[column][1:])
+        values.append(np.stack([frames[column] for column in columns], axis=1)[1:])
         hits.append(on_target(sequence.ground_truth, boxes)[1:])
     if not values:
-        return np.zeros(0), np.zeros(0, bool)
+        return np.zeros((0, len(columns))), np.zeros(0, bool)
     return np.concatenate(values), np.concatenate(hits)
+
+
+def confidence_frames(sequences, results_dir, column: str = "score") -> tuple[np.ndarray, np.ndarray]:
+    """Pooled ``(values of column, on_target)`` of every frame but the first (``frame_values``)."""
+    values, hits = frame_values(sequences, results_dir, (column,))
+    return values[:, 0], hits
 
 
 def confidence_auc(sequences, results_dir, column: str = "score") -> float:

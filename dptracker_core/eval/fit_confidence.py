@@ -23,23 +23,9 @@ import numpy as np
 
 from ..assets import bundled_checkpoint
 from ..tracker.confidence import FEATURE_NAMES
-from .confidence import on_target, roc_auc
+from .confidence import frame_values, roc_auc
 
 L2 = 1e-3   # on the standardised weights: keeps a feature that never varies in a set from diverging
-
-
-def set_frames(sequences, results_dir) -> tuple[np.ndarray, np.ndarray]:
-    """``(features (N, F), on_target (N,))`` of every frame but the first of every sequence."""
-    from ..box_files import read_boxes
-    from .results import read_frames, result_path
-
-    features, hits = [], []
-    for sequence in sequences:
-        frames = read_frames(results_dir, sequence.name)
-        boxes = read_boxes(result_path(results_dir, sequence.name))
-        features.append(np.stack([frames[name] for name in FEATURE_NAMES], axis=1)[1:])
-        hits.append(on_target(sequence.ground_truth, boxes)[1:])
-    return np.concatenate(features), np.concatenate(hits)
 
 
 def fit_logistic(features: np.ndarray, labels: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, float]:
@@ -95,7 +81,7 @@ def main(argv=None) -> int:
         results = args.work / "results" / name
         run_benchmark(sequences, CheckpointTrackerFactory(args.checkpoint, "t"), results, args.workers,
                       description=f"{name} evidence")
-        frames[name] = set_frames(sequences, results)
+        frames[name] = frame_values(sequences, results, FEATURE_NAMES)
     print(auc_table(frames))
     w, b = fit_sets(frames)
     print(f"on_target_weights: [{', '.join(f'{v:.6g}' for v in w)}]  # {', '.join(FEATURE_NAMES)}")

@@ -35,8 +35,9 @@ class Reacquisition:
     def reacquired_share(self) -> float:
         return self.reacquired / self.returns if self.returns else float("nan")
 
-    def median_ms(self, seconds: list) -> float:
-        return 1000 * float(np.median(seconds)) if seconds else float("nan")
+
+def median_ms(seconds: list) -> float:
+    return 1000 * float(np.median(seconds)) if seconds else float("nan")
 
 
 def reacquisition(sequences, results_dir) -> Reacquisition:
@@ -74,5 +75,5 @@ def reacquisition_table(set_name: str, sequences, folders) -> str:
     for folder in folders:
         r = reacquisition(sequences, folder)
         rows.append(f"| {folder.name} | {r.returns} | {r.reacquired} ({r.reacquired_share:.0%}) | {r.look_alike} | "
-                    f"{r.median_ms(r.lost_seconds):.1f} | {r.median_ms(r.tracking_seconds):.1f} |")
+                    f"{median_ms(r.lost_seconds):.1f} | {median_ms(r.tracking_seconds):.1f} |")
     return "\n".join(rows) + "\n"

@@ -3,9 +3,10 @@
 One folder per tracker, named after the tracker, holding ``<seq>.txt`` (one
 ``x,y,w,h`` box per frame, the first line being the initialisation box),
 optionally ``<seq>_time.txt`` (seconds per frame) and, for trackers with a
-confidence, ``<seq>_frames.txt`` (per frame: peak score, confidence, state and the
-confidence's evidence, ``FRAME_COLUMNS``; ``nan`` for the initialisation frame).  The boxes are in the layout of both toolkits the
-night benchmarks are evaluated with: pysot's
+confidence, ``<seq>_frames.txt`` (per frame, named in its header line: peak
+score, confidence, state and the confidence's evidence, ``runner.FRAME_COLUMNS``;
+``nan`` for the initialisation frame).  The boxes are in the layout of both
+toolkits the night benchmarks are evaluated with: pysot's
 ``results/<dataset>/<tracker>/<seq>.txt`` (comma-separated floats, e.g. UDAT's
 released ``raw_results/NAT2021/<tracker>/``) and pytracking's
 ``tracking_results/<tracker>/<parameter>/<seq>.txt`` (tab-separated, as written
@@ -17,7 +18,6 @@ from pathlib import Path
 import numpy as np
 
 from ..box_files import count_lines, read_boxes
-from ..tracker.confidence import FEATURE_NAMES
 
 
 class MissingResultError(FileNotFoundError):
@@ -36,24 +36,22 @@ def time_path(results_dir, sequence_name):
     return Path(results_dir) / f"{sequence_name}_time.txt"
 
 
-# The columns of ``<seq>_frames.txt``: the peak score, the confidence the state follows, the state
-# (TrackState's values), whether re-detection was searching, and the confidence's evidence.
-FRAME_COLUMNS = ("score", "confidence", "state", "searching", *FEATURE_NAMES)
-
-
 def frames_path(results_dir, sequence_name):
     return Path(results_dir) / f"{sequence_name}_frames.txt"
 
 
 def read_frames(results_dir, sequence_name) -> dict[str, np.ndarray] | None:
-    """``{column: (N,) values}`` of a sequence's ``<seq>_frames.txt``; None without one."""
+    """``{column: (N,) values}`` of a sequence's ``<seq>_frames.txt``, its columns named by its header
+    line; None without one."""
     path = frames_path(results_dir, sequence_name)
     if not path.exists():
         return None
+    with open(path) as file:
+        names = file.readline().lstrip("#").split()
     table = np.loadtxt(path, ndmin=2)
-    if table.shape[1] != len(FRAME_COLUMNS):
-        raise ResultFileError(f"{path}: {table.shape[1]} columns, expected {len(FRAME_COLUMNS)} ({' '.join(FRAME_COLUMNS)})")
-    return dict(zip(FRAME_COLUMNS, table.T, strict=True))
+    if table.shape[1] != len(names):
+        raise ResultFileError(f"{path}: {table.shape[1]} columns under a header of {len(names)} ({' '.join(names)})")
+    return dict(zip(names, table.T, strict=True))
 
 
 def is_complete(results_dir, sequence):

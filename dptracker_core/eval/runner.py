@@ -23,7 +23,11 @@ from ..box_files import write_boxes
 from ..environment import spawned_child_ended
 from ..images import read_rgb
 from ..tracker.confidence import FEATURE_NAMES
-from .results import FRAME_COLUMNS, frames_path, is_complete, result_path, time_path
+from .results import frames_path, is_complete, result_path, time_path
+
+# The columns of ``<seq>_frames.txt``: the peak score, the confidence the state follows, the state
+# (TrackState's values), whether re-detection was searching, and the confidence's evidence.
+FRAME_COLUMNS = ("score", "confidence", "state", "searching", *FEATURE_NAMES)
 
 
 @dataclass(frozen=True)

@@ -27,18 +27,24 @@ def grey_levels(image: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(image, cv2.COLOR_RGB2GRAY).astype(np.float32)
 
 
-def _box_grey_levels(image: np.ndarray, box: Sequence[float]) -> np.ndarray:
-    """The grey levels of the whole pixels ``box`` (x, y, w, h) covers on ``image``."""
+def box_region(image: np.ndarray, box: Sequence[float]) -> np.ndarray:
+    """The whole pixels of ``image`` that ``box`` (x, y, w, h) covers, clipped to the image (maybe none)."""
     x, y, w, h = box
     height, width = image.shape[:2]
     x1, y1 = max(0, math.floor(x)), max(0, math.floor(y))
     x2, y2 = min(width, math.ceil(x + w)), min(height, math.ceil(y + h))
-    if x2 - x1 < 1 or y2 - y1 < 1:
-        raise ValueError(f"box {list(box)} has no pixels on the {width}x{height} image")
-    return grey_levels(image[y1:y2, x1:x2])
+    return image[y1:max(y1, y2), x1:max(x1, x2)]
 
 
-def _correlation(image: np.ndarray, template: np.ndarray) -> np.ndarray:
+def _box_grey_levels(image: np.ndarray, box: Sequence[float]) -> np.ndarray:
+    """The grey levels of the whole pixels ``box`` (x, y, w, h) covers on ``image``."""
+    region = box_region(image, box)
+    if region.size == 0:
+        raise ValueError(f"box {list(box)} has no pixels on the {image.shape[1]}x{image.shape[0]} image")
+    return grey_levels(region)
+
+
+def match_template(image: np.ndarray, template: np.ndarray) -> np.ndarray:
     """Normalised cross-correlation of ``template`` at every position in ``image``; -1 where either
     is flat (OpenCV gives NaN there)."""
     return np.nan_to_num(cv2.matchTemplate(image, template, cv2.TM_CCOEFF_NORMED), nan=-1.0)
@@ -80,7 +86,7 @@ class AppearancePrior:
         th, tw = template.shape
         if tw == side or th == side or float(template.std()) < 1e-3:
             return torch.zeros(1, 1, grid, grid)
-        match = _correlation(crop, template)
+        match = match_template(crop, template)
         # match[r, c] is the template centred at (c + tw/2, r + th/2); spread onto the crop's pixels.
         centred = np.full((side, side), -1.0, dtype=np.float32)
         top, left = th // 2, tw // 2
@@ -105,7 +111,7 @@ class AppearancePrior:
             region = crop[y1:min(side, top + th + reach), x1:min(side, left + tw + reach)]
             if region.shape[0] < th or region.shape[1] < tw or float(template.std()) < 1e-3:
                 continue
-            correlation = _correlation(region, template)
+            correlation = match_template(region, template)
             row, column = np.unravel_index(int(correlation.argmax()), correlation.shape)
             match = float(correlation[row, column])
             if match > best_match:

@@ -25,6 +25,8 @@ import cv2
 import numpy as np
 import torch
 
+from .appearance import box_region
+
 FEATURE_NAMES = ("peak", "raw_peak", "rival", "template_match", "colour_match", "size_change", "jump")
 # The side, pixels, both the box and the first frame's target are resized to before they are compared:
 # small enough to cost nothing, large enough to keep a target's shape.
@@ -35,13 +37,11 @@ RIVAL_REACH = 2   # score-map cells either side of the peak that belong to it
 
 
 def _box_pixels(image: np.ndarray, box: Sequence[float]) -> np.ndarray | None:
-    x, y, w, h = box
-    height, width = image.shape[:2]
-    x1, y1 = max(0, math.floor(x)), max(0, math.floor(y))
-    x2, y2 = min(width, math.ceil(x + w)), min(height, math.ceil(y + h))
-    if x2 - x1 < 2 or y2 - y1 < 2:
+    """The box's pixels resized to MATCH_SIDE a side; None where it covers under 2x2 of them."""
+    region = box_region(image, box)
+    if min(region.shape[:2]) < 2:
         return None
-    return cv2.resize(image[y1:y2, x1:x2], (MATCH_SIDE, MATCH_SIDE), interpolation=cv2.INTER_AREA)
+    return cv2.resize(region, (MATCH_SIDE, MATCH_SIDE), interpolation=cv2.INTER_AREA)
 
 
 def _grey(patch: np.ndarray, color: str) -> np.ndarray:

@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 
 from ..model.config import SEARCH_FACTOR
+from .appearance import box_region, match_template
 from .stages import Stage
 
 
@@ -94,12 +95,9 @@ class Redetection(Stage):
     def start(self, image: np.ndarray, box: Sequence[float]) -> None:
         x, y, w, h = box
         # The box's inner part: a box holds some background, which the target does not take with it.
-        x, y, w, h = x + (1 - INNER) / 2 * w, y + (1 - INNER) / 2 * h, INNER * w, INNER * h
-        height, width = image.shape[:2]
-        x1, y1 = max(0, math.floor(x)), max(0, math.floor(y))
-        x2, y2 = min(width, max(x1 + 1, math.ceil(x + w))), min(height, max(y1 + 1, math.ceil(y + h)))
-        self._template = image[y1:y2, x1:x2].astype(np.float32)
-        self._template_size = (float(w), float(h))
+        inner = (x + (1 - INNER) / 2 * w, y + (1 - INNER) / 2 * h, INNER * w, INNER * h)
+        self._template = box_region(image, inner).astype(np.float32)
+        self._template_size = (float(inner[2]), float(inner[3]))
         self._tracked_size = (float(box[2]), float(box[3]))
         self._lost_frames, self._rejected, self._grid_index, self._frame = 0, [], 0, 0
 
@@ -159,7 +157,7 @@ class Redetection(Stage):
             template = cv2.resize(self._template, (tw, th), interpolation=cv2.INTER_AREA)
             if float(template.std()) < 1e-3:
                 continue
-            correlation = np.nan_to_num(cv2.matchTemplate(small, template, cv2.TM_CCOEFF_NORMED), nan=-1.0)
+            correlation = match_template(small, template)
             for value, row, column in _peaks(correlation, max(1, min(tw, th) // 2), self.config.min_match,
                                              self.CANDIDATES_PER_SCALE):
                 candidates.append((value, ((column + tw / 2) * reduction, (row + th / 2) * reduction), scale))
