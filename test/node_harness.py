@@ -203,10 +203,11 @@ class RosPeer:
                 return future.result()
             client.remove_pending_request(future)
 
-    def initialize(self, header, box, node: NodeProcess | None = None):
+    def initialize(self, header, box, node: NodeProcess | None = None, attempts: int = 1):
+        """``attempts`` > 1 only for a request that is refused whatever happens (see ``call``)."""
         request = self.InitTrack.Request(header=header)
         request.x, request.y, request.width, request.height = (float(v) for v in box)
-        return self.call(self.init_client, request, node)
+        return self.call(self.init_client, request, node, attempts=attempts)
 
     def wait_diagnostic(self, text: str, node: NodeProcess, timeout: float = 10.0):
         """The first diagnostics status published from now on whose message contains ``text``."""

@@ -30,7 +30,10 @@ def test_unwritable_bag_path_and_initialize_before_frames(tiny_checkpoint, tmp_p
         peer = RosPeer()
         try:
             peer.wait_ready(node)
-            early = peer.initialize(peer.image_message(moving_block_frame(0)).header, (280, 200, 60, 60), node)
+            # Refused either way (no frame yet), so it may be sent again: the first request on a new
+            # connection can lose its response.
+            early = peer.initialize(peer.image_message(moving_block_frame(0)).header, (280, 200, 60, 60), node,
+                                    attempts=3)
             assert not early.success and "no image received yet" in early.message, early.message
 
             status = peer.wait_diagnostic("not recording", node)
