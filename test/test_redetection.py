@@ -129,10 +129,66 @@ def test_a_rejected_place_is_not_tried_again_for_retry_frames():
     image[RETURN[1]:RETURN[1] + SIZE, RETURN[0]:RETURN[0] + SIZE] = target_texture(1)
     first = stage.choose_search(image, (*START, SIZE, SIZE), True)
     assert math.dist(centre(first), (RETURN[0] + SIZE / 2, RETURN[1] + SIZE / 2)) < 8
-    stage.verified(0.0, 0.4)
+    stage.verified(first, 0.0, 0.4)
     following = [centre(stage.choose_search(image, (*START, SIZE, SIZE), True)) for _ in range(6)]
     assert all(math.dist(c, centre(first)) > SIZE for c in following[:5])
     assert math.dist(following[-1], centre(first)) < 8   # tried again once retry_frames have passed
+
+
+def returned_target_image() -> np.ndarray:
+    image = frame(None, None)
+    image[RETURN[1]:RETURN[1] + SIZE, RETURN[0]:RETURN[0] + SIZE] = target_texture(1)
+    return image
+
+
+def test_a_candidate_is_taken_only_when_it_passes_twice_and_the_box_stays_until_then():
+    stage = RedetectionConfig(every=1).new_stage()
+    stage.start(frame(START), (*START, SIZE, SIZE))
+    image, last = returned_target_image(), (*START, SIZE, SIZE)
+    candidate = stage.choose_search(image, last, True)
+    found = [RETURN[0] + 1.0, RETURN[1], SIZE, SIZE]
+    assert not stage.verified(found, 0.9, 0.7)   # the first pass: not taken yet
+    assert stage.choose_search(image, last, True) == found   # the second searches around its box
+    assert stage.verified(found, 0.8, 0.7)
+    # A look-alike that passes once and fails the second pass: never taken, and not tried again soon.
+    assert stage.choose_search(image, last, True) == pytest.approx(candidate)
+    assert not stage.verified(found, 0.9, 0.7)
+    stage.choose_search(image, last, True)
+    assert not stage.verified(found, 0.3, 0.7)
+    assert math.dist(centre(stage.choose_search(image, last, True)), centre(candidate)) > SIZE
+
+
+def test_a_look_alike_that_passes_once_does_not_pull_the_box_away():
+    confidence = template_match_only()
+    look_alike = RETURN
+    tracker = Tracker(backend=CentreBackend(), settings=TrackerSettings(confidence=confidence,
+                                                                        stages=(RedetectionConfig(every=1),)))
+    tracker.initialize(frame(START), (*START, SIZE, SIZE))
+    stage = tracker.stages[0]
+    for _ in range(4):   # the target gone: LOST at the start box
+        tracker.track(frame(None, None))
+    assert tracker.track_state == TrackState.LOST
+    # The look-alike passes its first verification (the target's own texture, there for one frame)...
+    first = tracker.track(returned_target_image())
+    assert stage._passed is not None and first.state == TrackState.LOST
+    assert centre(first.box) == pytest.approx((START[0] + SIZE / 2, START[1] + SIZE / 2))
+    # ...and then looks like something else: the box never went there.
+    second = tracker.track(frame(None, look_alike))
+    assert second.state == TrackState.LOST
+    assert centre(second.box) == pytest.approx((START[0] + SIZE / 2, START[1] + SIZE / 2))
+
+
+def test_candidates_keep_the_size_the_box_had_before_the_frame_edge_cut_it():
+    stage = RedetectionConfig(every=1, scales=(1.0,)).new_stage()
+    stage.start(frame(START), (*START, SIZE, SIZE))
+    blank = frame()
+    stage.choose_search(blank, (*START, SIZE, SIZE), False)
+    stage.choose_search(blank, (0.0, 100.0, SIZE / 4, SIZE), False)   # at the left edge, cut to a quarter
+    searched = stage.choose_search(blank, (0.0, 100.0, SIZE / 4, SIZE), True)
+    assert searched[2:] == pytest.approx((SIZE, SIZE))
+    stage.choose_search(blank, (200.0, 100.0, SIZE / 2, SIZE), False)   # inside the frame: taken
+    stage.choose_search(blank, (200.0, 100.0, SIZE / 2, SIZE), False)
+    assert stage.choose_search(blank, (200.0, 100.0, SIZE / 2, SIZE), True)[2:] == pytest.approx((SIZE / 2, SIZE))
 
 
 def test_redetection_settings_are_flat_names_and_can_be_turned_on_and_off():

@@ -9,11 +9,12 @@ LOST, ``Redetection`` has one frame in ``every`` searched around a candidate ins
    ``match_side`` pixels, at a few sizes about the box's at the last TRACKING frame; the best places,
    one per box-sized neighbourhood, that neither the search around the last box covers nor a recent
    verification rejected. Where there is none, the next crop of a coarse grid over the frame.
-2. **Verification by the network**: that frame's search crop is centred on the candidate and the box is
-   taken only where the on-target confidence reaches ``found_score``; otherwise the box stays where it
-   was and the place is not tried again for ``retry_frames`` frames. A taken box is searched around at
-   the next frame, and the track is TRACKING again only if that frame's confidence reaches
-   ``found_score`` too (the tracker's hysteresis): a look-alike must pass twice.
+2. **Verification by the network, twice**: that frame's search crop is centred on the candidate; where
+   the on-target confidence of the box found there reaches ``found_score``, the next frame searches
+   around that box, and only if its confidence reaches ``found_score`` too is the box taken and the
+   track TRACKING again. Until then the box stays where it was: a look-alike that passes once does not
+   pull a track off a target it was still following (a LOST track is often on its target, with a low
+   confidence). A place that fails either pass is not tried again for ``retry_frames`` frames.
 
 Each frame still runs the network once, so a LOST frame costs a tracking frame plus the matching.
 """
@@ -91,6 +92,7 @@ class Redetection(Stage):
         self._grid_index = 0
         self._frame = 0
         self._searched: tuple[float, float] | None = None   # the centre this frame's candidate search is at
+        self._passed: tuple[tuple[float, float], list[float]] | None = None   # a first pass: centre, box
 
     def start(self, image: np.ndarray, box: Sequence[float]) -> None:
         x, y, w, h = box
@@ -100,15 +102,22 @@ class Redetection(Stage):
         self._template_size = (float(inner[2]), float(inner[3]))
         self._tracked_size = (float(box[2]), float(box[3]))
         self._lost_frames, self._rejected, self._grid_index, self._frame = 0, [], 0, 0
+        self._searched = self._passed = None
 
     def choose_search(self, image: np.ndarray, box: Sequence[float], lost: bool) -> Sequence[float] | None:
         self._frame += 1
         self._searched = None
         if not lost:
-            self._lost_frames = 0
-            self._tracked_size = (box[2], box[3])
+            self._lost_frames, self._passed = 0, None
+            height, width = image.shape[:2]
+            # A box at the frame's edge holds only the part of its target still in view.
+            if box[0] > 0 and box[1] > 0 and box[0] + box[2] < width and box[1] + box[3] < height:
+                self._tracked_size = (box[2], box[3])
             return None
         self._lost_frames += 1
+        if self._passed is not None:   # the second pass: around the box the first one found
+            self._searched = self._passed[0]
+            return self._passed[1]
         if self._lost_frames % self.config.every:
             return None
         self._rejected = [r for r in self._rejected if self._frame - r[2] <= self.config.retry_frames]
@@ -120,17 +129,18 @@ class Redetection(Stage):
         self._searched = centre
         return [centre[0] - scale * w / 2, centre[1] - scale * h / 2, scale * w, scale * h]
 
-    def verified(self, confidence: float, found_score: float) -> bool:
+    def verified(self, box: Sequence[float], confidence: float, found_score: float) -> bool:
         searched, self._searched = self._searched, None
         if searched is None:
             return False
-        accepted = confidence >= found_score
-        if accepted:
-            # Searched around next frame: the verification of the tracker's hysteresis.
-            self._lost_frames = 0
-        else:
+        second, self._passed = self._passed is not None, None
+        if confidence < found_score:
             self._rejected.append((*searched, self._frame))
-        return accepted
+            return False
+        if second:
+            return True
+        self._passed = (searched, list(box))
+        return False
 
     def _covered(self, centre: tuple[float, float], box: Sequence[float]) -> bool:
         """Whether ``centre`` lies in the search crop around ``box`` or near a rejected place."""

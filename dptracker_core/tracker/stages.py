@@ -55,9 +55,10 @@ class Stage:
         ``box``, as the official tracker). The first stage that names one verifies it."""
         return None
 
-    def verified(self, confidence: float, found_score: float) -> bool:
-        """After the network, to the stage whose ``choose_search`` chose this frame's search: whether the
-        box found there, with this on-target ``confidence``, is taken (the state's found threshold given)."""
+    def verified(self, box: Sequence[float], confidence: float, found_score: float) -> bool:
+        """After the network, to the stage whose ``choose_search`` chose this frame's search: whether
+        ``box``, found there with this on-target ``confidence``, is taken (the state's found threshold
+        given); a taken box's frame sets the confidence state as a frame searched around the track's does."""
         return False
 
 

@@ -484,13 +484,9 @@ class Tracker:
         score = float(features[0])
         on_target = self._settings.confidence.on_target
         confidence = on_target.confidence(features) if on_target is not None else score
-        if chooser is None:
+        if chooser is None or chooser.verified(box, confidence, self._settings.confidence.found_score):
             self.state = box
             self._update_confidence_state(confidence)
-        elif chooser.verified(confidence, self._settings.confidence.found_score):
-            # A re-detection candidate the stage took: a LOST track is TRACKING again only once a search
-            # around it agrees (the next frame's).
-            self.state = box
         self.timing = TrackTiming(cropped - started, predicted - cropped, time.perf_counter() - predicted)
         return TrackResult(tuple(self.state), score, self.track_state, confidence,
                            self.redetects and self.track_state == TrackState.LOST, tuple(features))
