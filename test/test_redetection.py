@@ -116,7 +116,7 @@ def test_the_whole_frame_is_searched_over_several_frames_when_nothing_matches():
     stage.start(image, (*START, SIZE, SIZE))
     blank = frame()
     # 128 px apart (80 % of a 160 px crop): 5 x 4 cells, of which the search around the box covers one.
-    searched = [stage.choose_search(blank, (*START, SIZE, SIZE), True) for _ in range(19)]
+    searched = [stage.choose_search(blank, (*START, SIZE, SIZE), True, 0.0) for _ in range(19)]
     centres = [tuple(round(v) for v in centre(box)) for box in searched]
     assert len(set(centres)) == 19   # a new grid crop each frame
     assert (64, 64) not in centres and (64, 192) in centres and (576, 448) in centres
@@ -127,10 +127,10 @@ def test_a_rejected_place_is_not_tried_again_for_retry_frames():
     stage.start(frame(START), (*START, SIZE, SIZE))
     image = frame(None, None)
     image[RETURN[1]:RETURN[1] + SIZE, RETURN[0]:RETURN[0] + SIZE] = target_texture(1)
-    first = stage.choose_search(image, (*START, SIZE, SIZE), True)
+    first = stage.choose_search(image, (*START, SIZE, SIZE), True, 0.0)
     assert math.dist(centre(first), (RETURN[0] + SIZE / 2, RETURN[1] + SIZE / 2)) < 8
     stage.verified(first, 0.0, 0.4)
-    following = [centre(stage.choose_search(image, (*START, SIZE, SIZE), True)) for _ in range(6)]
+    following = [centre(stage.choose_search(image, (*START, SIZE, SIZE), True, 0.0)) for _ in range(6)]
     assert all(math.dist(c, centre(first)) > SIZE for c in following[:5])
     assert math.dist(following[-1], centre(first)) < 8   # tried again once retry_frames have passed
 
@@ -145,17 +145,17 @@ def test_a_candidate_is_taken_only_when_it_passes_twice_and_the_box_stays_until_
     stage = RedetectionConfig(every=1).new_stage()
     stage.start(frame(START), (*START, SIZE, SIZE))
     image, last = returned_target_image(), (*START, SIZE, SIZE)
-    candidate = stage.choose_search(image, last, True)
+    candidate = stage.choose_search(image, last, True, 0.0)
     found = [RETURN[0] + 1.0, RETURN[1], SIZE, SIZE]
     assert not stage.verified(found, 0.9, 0.7)   # the first pass: not taken yet
-    assert stage.choose_search(image, last, True) == found   # the second searches around its box
+    assert stage.choose_search(image, last, True, 0.0) == found   # the second searches around its box
     assert stage.verified(found, 0.8, 0.7)
     # A look-alike that passes once and fails the second pass: never taken, and not tried again soon.
-    assert stage.choose_search(image, last, True) == pytest.approx(candidate)
+    assert stage.choose_search(image, last, True, 0.0) == pytest.approx(candidate)
     assert not stage.verified(found, 0.9, 0.7)
-    stage.choose_search(image, last, True)
+    stage.choose_search(image, last, True, 0.0)
     assert not stage.verified(found, 0.3, 0.7)
-    assert math.dist(centre(stage.choose_search(image, last, True)), centre(candidate)) > SIZE
+    assert math.dist(centre(stage.choose_search(image, last, True, 0.0)), centre(candidate)) > SIZE
 
 
 def test_a_look_alike_that_passes_once_does_not_pull_the_box_away():
@@ -178,17 +178,28 @@ def test_a_look_alike_that_passes_once_does_not_pull_the_box_away():
     assert centre(second.box) == pytest.approx((START[0] + SIZE / 2, START[1] + SIZE / 2))
 
 
+def test_a_lost_track_that_still_half_sees_its_target_searches_only_around_its_box():
+    stage = RedetectionConfig(every=1, search_below=0.25).new_stage()
+    stage.start(frame(START), (*START, SIZE, SIZE))
+    image, last = returned_target_image(), (*START, SIZE, SIZE)
+    assert stage.choose_search(image, last, True, 0.3) is None   # between the gate and LOST: around the box
+    candidate = stage.choose_search(image, last, True, 0.2)
+    assert math.dist(centre(candidate), (RETURN[0] + SIZE / 2, RETURN[1] + SIZE / 2)) < 8
+    with pytest.raises(ValueError, match="search_below"):
+        RedetectionConfig(search_below=1.5)
+
+
 def test_candidates_keep_the_size_the_box_had_before_the_frame_edge_cut_it():
     stage = RedetectionConfig(every=1, scales=(1.0,)).new_stage()
     stage.start(frame(START), (*START, SIZE, SIZE))
     blank = frame()
-    stage.choose_search(blank, (*START, SIZE, SIZE), False)
-    stage.choose_search(blank, (0.0, 100.0, SIZE / 4, SIZE), False)   # at the left edge, cut to a quarter
-    searched = stage.choose_search(blank, (0.0, 100.0, SIZE / 4, SIZE), True)
+    stage.choose_search(blank, (*START, SIZE, SIZE), False, 1.0)
+    stage.choose_search(blank, (0.0, 100.0, SIZE / 4, SIZE), False, 1.0)   # at the left edge, cut to a quarter
+    searched = stage.choose_search(blank, (0.0, 100.0, SIZE / 4, SIZE), True, 0.0)
     assert searched[2:] == pytest.approx((SIZE, SIZE))
-    stage.choose_search(blank, (200.0, 100.0, SIZE / 2, SIZE), False)   # inside the frame: taken
-    stage.choose_search(blank, (200.0, 100.0, SIZE / 2, SIZE), False)
-    assert stage.choose_search(blank, (200.0, 100.0, SIZE / 2, SIZE), True)[2:] == pytest.approx((SIZE / 2, SIZE))
+    stage.choose_search(blank, (200.0, 100.0, SIZE / 2, SIZE), False, 1.0)   # inside the frame: taken
+    stage.choose_search(blank, (200.0, 100.0, SIZE / 2, SIZE), False, 1.0)
+    assert stage.choose_search(blank, (200.0, 100.0, SIZE / 2, SIZE), True, 0.0)[2:] == pytest.approx((SIZE / 2, SIZE))
 
 
 def test_redetection_settings_are_flat_names_and_can_be_turned_on_and_off():

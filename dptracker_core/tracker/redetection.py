@@ -2,11 +2,12 @@
 
 The official tracker searches only a crop of four times the target's size around its last box, so a
 target that comes back elsewhere (out of view and back, behind a building) is never found again. While
-LOST, ``Redetection`` has one frame in ``every`` searched around a candidate instead:
+LOST, ``Redetection`` has one frame in ``every`` searched around a candidate instead, once a frame
+around the box scored below ``search_below`` (above it, the box is mostly still on its target):
 
 1. **Candidates, cheaply**: the inner part of the first frame's target, in colour, matched (OpenCV's
    normalised cross-correlation) over the whole frame reduced so that the box's shorter side is
-   ``match_side`` pixels, at a few sizes about the box's at the last TRACKING frame; the best places,
+   ``match_side`` pixels, at a few sizes about the last TRACKING box wholly inside the image; the best places,
    one per box-sized neighbourhood, that neither the search around the last box covers nor a recent
    verification rejected. Where there is none, the next crop of a coarse grid over the frame.
 2. **Verification by the network, twice**: that frame's search crop is centred on the candidate; where
@@ -48,6 +49,10 @@ class RedetectionConfig:
     scales: tuple[float, ...] = (0.5, 0.7, 1.0, 1.4, 2.0)
     # Frames during which a place the network rejected is not a candidate again.
     retry_frames: int = 10
+    # While LOST, candidates are searched only after a frame around the box whose confidence fell below
+    # this: a confidence between it and the LOST threshold is mostly a target still under the box, which
+    # candidate frames (the box stands still on them) would lose if it moves fast.
+    search_below: float = 0.25
 
     def __post_init__(self):
         object.__setattr__(self, "scales", tuple(float(s) for s in self.scales))
@@ -61,6 +66,8 @@ class RedetectionConfig:
             raise ValueError(f"Redetection scales must be factors in [0.2, 5], got {self.scales}")
         if self.retry_frames < 0:
             raise ValueError(f"Redetection retry_frames must not be negative, got {self.retry_frames}")
+        if not 0.0 <= self.search_below <= 1.0:
+            raise ValueError(f"Redetection search_below must be a confidence in [0, 1], got {self.search_below}")
 
     def new_stage(self) -> Redetection:
         return Redetection(self)
@@ -104,7 +111,8 @@ class Redetection(Stage):
         self._lost_frames, self._rejected, self._grid_index, self._frame = 0, [], 0, 0
         self._searched = self._passed = None
 
-    def choose_search(self, image: np.ndarray, box: Sequence[float], lost: bool) -> Sequence[float] | None:
+    def choose_search(self, image: np.ndarray, box: Sequence[float], lost: bool,
+                      confidence: float) -> Sequence[float] | None:
         self._frame += 1
         self._searched = None
         if not lost:
@@ -118,7 +126,7 @@ class Redetection(Stage):
         if self._passed is not None:   # the second pass: around the box the first one found
             self._searched = self._passed[0]
             return self._passed[1]
-        if self._lost_frames % self.config.every:
+        if self._lost_frames % self.config.every or confidence >= self.config.search_below:
             return None
         self._rejected = [r for r in self._rejected if self._frame - r[2] <= self.config.retry_frames]
         # Candidates at the size the box had at the last TRACKING frame: a LOST box's size follows whatever

@@ -50,9 +50,11 @@ class Stage:
         """The box once every stage has adjusted it."""
         return box
 
-    def choose_search(self, image: np.ndarray, box: Sequence[float], lost: bool) -> Sequence[float] | None:
+    def choose_search(self, image: np.ndarray, box: Sequence[float], lost: bool,
+                      confidence: float) -> Sequence[float] | None:
         """Before the crop: a box to search around this frame instead of the track's ``box`` (None: around
-        ``box``, as the official tracker). The first stage that names one verifies it."""
+        ``box``, as the official tracker); ``confidence``: the on-target confidence of the last frame
+        searched around the track's box. The first stage that names one verifies it."""
         return None
 
     def verified(self, box: Sequence[float], confidence: float, found_score: float) -> bool:

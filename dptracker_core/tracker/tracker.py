@@ -328,6 +328,7 @@ class Tracker:
         self.state: list[float] | None = None
         self.track_state = TrackState.IDLE
         self._low_frames = 0
+        self._tracked_confidence = 1.0   # of the last frame searched around the track's box
         self._evidence: TargetEvidence | None = None
         self.redetects = any(isinstance(stage, RedetectionConfig) for stage in settings.stages)
 
@@ -449,6 +450,7 @@ class Tracker:
         self.state = list(box)
         self.track_state = TrackState.TRACKING
         self._low_frames = 0
+        self._tracked_confidence = 1.0
 
     def track(self, image: np.ndarray, color: str | None = None) -> TrackResult:
         color = self.color if color is None else _check_color(color)
@@ -459,7 +461,8 @@ class Tracker:
         started = time.perf_counter()
         around, chooser = self.state, None
         for stage in self.stages:
-            if (chosen := stage.choose_search(image, self.state, self.track_state == TrackState.LOST)) is not None:
+            if (chosen := stage.choose_search(image, self.state, self.track_state == TrackState.LOST,
+                                              self._tracked_confidence)) is not None:
                 around, chooser = list(chosen), stage
                 break
         crop = sample_target(image, around, self.config.search_factor, self.config.search_size)
@@ -486,6 +489,7 @@ class Tracker:
         confidence = on_target.confidence(features) if on_target is not None else score
         if chooser is None or chooser.verified(box, confidence, self._settings.confidence.found_score):
             self.state = box
+            self._tracked_confidence = confidence
             self._update_confidence_state(confidence)
         self.timing = TrackTiming(cropped - started, predicted - cropped, time.perf_counter() - predicted)
         return TrackResult(tuple(self.state), score, self.track_state, confidence,
