@@ -47,8 +47,8 @@ from dptracker_core.assets import bundled_checkpoint
 from dptracker_core.tracker import (
     ConfidenceConfig,
     Tracker,
+    TrackerSettings,
     set_torch_threads,
-    stored_tracker_settings,
     with_redetection,
 )
 from dptracker_core.tracker.paths import inference_threads
@@ -311,22 +311,23 @@ class TrackerNode(LifecycleNode):
                 raise StartupError(f"parameter {spec.name}={params[spec.name]!r} must be one of "
                                    f"{', '.join(spec.choices)}")
         checkpoint = resolve_checkpoint(params["checkpoint"], params["variant"])
-        settings = stored_tracker_settings(checkpoint)
-        if (reason := threshold_error(params, settings.confidence)) is not None:
-            raise StartupError(reason)
+        if params["redetection"] not in ("stored", True, False):
+            raise StartupError(f"parameter redetection={params['redetection']!r} must be true, false or stored")
+
+        def node_settings(stored: TrackerSettings) -> TrackerSettings:
+            if (reason := threshold_error(params, stored.confidence)) is not None:
+                raise StartupError(reason)
+            return stored if params["redetection"] == "stored" else with_redetection(stored, params["redetection"])
+
         # The node owns its process: torch's process-wide threads are set here, once (also for the
         # torch path that tracks while the chosen path's graphs are exported).
         set_torch_threads(inference_threads(params["num_threads"], "torch"))
-        if params["redetection"] not in ("stored", True, False):
-            raise StartupError(f"parameter redetection={params['redetection']!r} must be true, false or stored")
-        if params["redetection"] != "stored":
-            settings = with_redetection(settings, params["redetection"])
-        # The thresholds are the node's parameters; the on-target model is the checkpoint's.
-        self._stored_confidence = settings.confidence
         tracker = Tracker.from_checkpoint(
             checkpoint, variant=params["variant"], backend=params["backend"], device=params["device"],
-            precision=params["precision"], num_threads=params["num_threads"], settings=settings,
+            precision=params["precision"], num_threads=params["num_threads"], adjust_settings=node_settings,
             export_in_background=True)
+        # The thresholds are the node's parameters; the on-target model is the checkpoint's.
+        self._stored_confidence = tracker.settings.confidence
         self.get_logger().info(f"loaded {checkpoint} (DPTracker-{params['variant'].upper()} on {params['device']}); "
                                f"inference path {tracker.path}: {tracker.path.reason}")
         self.track_publisher = self.create_lifecycle_publisher(Track, "~/track", TRACK_QOS)

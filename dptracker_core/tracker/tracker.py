@@ -352,10 +352,13 @@ class Tracker:
     def from_checkpoint(cls, path: str | os.PathLike, variant: str = "t", backend: str = "auto",
                         device: str = "cpu", precision: str = "auto", num_threads: int | str = AUTO,
                         settings: TrackerSettings | None = None, export_in_background: bool = False,
+                        adjust_settings: Callable[[TrackerSettings], TrackerSettings] | None = None,
                         **kwargs) -> Tracker:
         """Build the network, load ``path`` and wrap it in the named backend.
 
-        ``settings`` defaults to the tracker settings stored with the weights (``stored_tracker_settings``).
+        ``settings`` defaults to the tracker settings stored with the weights (``stored_tracker_settings``);
+        ``adjust_settings`` turns those into the ones used (it may raise to refuse them), so that the file
+        is read once.
 
         ``auto`` backend/precision: the fastest path that passed the accuracy gate for these
         weights on this CPU (``tracker.paths``); the choice and its reason are ``tracker.path``.
@@ -371,6 +374,8 @@ class Tracker:
         checkpoint = load_checkpoint(model, path)
         if settings is None:
             settings = _stored_settings(checkpoint, path)
+        if adjust_settings is not None:
+            settings = adjust_settings(settings)
         chosen = choose_path(path, backend, precision, device)
         threads = inference_threads(num_threads, chosen.backend)
         kind = graph_kind(chosen.backend, chosen.precision, model)
