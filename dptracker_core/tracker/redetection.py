@@ -7,9 +7,9 @@ around the box scored below ``search_below`` (above it, the box is mostly still 
 
 1. **Candidates, cheaply**: the inner part of the first frame's target, in colour, matched (OpenCV's
    normalised cross-correlation) over the whole frame reduced so that the box's shorter side is
-   ``match_side`` pixels, at a few sizes about the last TRACKING box wholly inside the image; the best places,
-   one per box-sized neighbourhood, that neither the search around the last box covers nor a recent
-   verification rejected. Where there is none, the next crop of a coarse grid over the frame.
+   ``match_side`` pixels, at a few sizes about the last TRACKING box wholly inside the image; the best
+   places, one per box-sized neighbourhood, that neither the search around the last box covers nor a
+   recent verification rejected. Where there is none, the next crop of a coarse grid over the frame.
 2. **Verification by the network, twice**: that frame's search crop is centred on the candidate; where
    the on-target confidence of the box found there reaches ``found_score``, the next frame searches
    around that box, and only if its confidence reaches ``found_score`` too is the box taken and the
@@ -30,6 +30,7 @@ import numpy as np
 
 from ..model.config import SEARCH_FACTOR
 from .appearance import box_region, match_template
+from .postprocess import resize_about_centre
 from .stages import Stage
 
 
@@ -93,7 +94,7 @@ class Redetection(Stage):
         self.config = config
         self._template: np.ndarray | None = None   # the first frame's target's inner part, float colour
         self._template_size = (1.0, 1.0)           # and its width and height
-        self._tracked_size = (1.0, 1.0)   # the box's width and height at the last TRACKING frame
+        self._tracked_size = (1.0, 1.0)   # width and height of the last TRACKING box wholly inside the image
         self._lost_frames = 0
         self._rejected: list[tuple[float, float, int]] = []   # centre x, y and the frame it was rejected
         self._grid_index = 0
@@ -129,10 +130,9 @@ class Redetection(Stage):
         if self._lost_frames % self.config.every or confidence >= self.config.search_below:
             return None
         self._rejected = [r for r in self._rejected if self._frame - r[2] <= self.config.retry_frames]
-        # Candidates at the size the box had at the last TRACKING frame: a LOST box's size follows whatever
-        # the network sees in its crop.
+        # Candidates at the tracked size: a LOST box's size follows whatever the network sees in its crop.
         w, h = self._tracked_size
-        sized = [box[0] + box[2] / 2 - w / 2, box[1] + box[3] / 2 - h / 2, w, h]
+        sized = resize_about_centre(box, w, h)
         centre, scale = self._best_candidate(image, sized) or (self._next_grid_centre(image, sized), 1.0)
         self._searched = centre
         return [centre[0] - scale * w / 2, centre[1] - scale * h / 2, scale * w, scale * h]

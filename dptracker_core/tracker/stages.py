@@ -53,8 +53,8 @@ class Stage:
     def choose_search(self, image: np.ndarray, box: Sequence[float], lost: bool,
                       confidence: float) -> Sequence[float] | None:
         """Before the crop: a box to search around this frame instead of the track's ``box`` (None: around
-        ``box``, as the official tracker); ``confidence``: the on-target confidence of the last frame
-        searched around the track's box. The first stage that names one verifies it."""
+        ``box``, as the official tracker); ``confidence``: the on-target confidence of the frame the
+        track's box came from. The first stage that names one verifies it."""
         return None
 
     def verified(self, box: Sequence[float], confidence: float, found_score: float) -> bool:

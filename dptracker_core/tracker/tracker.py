@@ -328,7 +328,7 @@ class Tracker:
         self.state: list[float] | None = None
         self.track_state = TrackState.IDLE
         self._low_frames = 0
-        self._tracked_confidence = 1.0   # of the last frame searched around the track's box
+        self._tracked_confidence = 1.0   # of the frame the track's box came from
         self._evidence: TargetEvidence | None = None
         self.redetects = any(isinstance(stage, RedetectionConfig) for stage in settings.stages)
 
