@@ -125,8 +125,7 @@ def test_the_whole_frame_is_searched_over_several_frames_when_nothing_matches():
 def test_a_rejected_place_is_not_tried_again_for_retry_frames():
     stage = RedetectionConfig(every=1, retry_frames=5).new_stage()
     stage.start(frame(START), (*START, SIZE, SIZE))
-    image = frame(None, None)
-    image[RETURN[1]:RETURN[1] + SIZE, RETURN[0]:RETURN[0] + SIZE] = target_texture(1)
+    image = frame(RETURN)
     first = stage.choose_search(image, (*START, SIZE, SIZE), True, 0.0)
     assert math.dist(centre(first), (RETURN[0] + SIZE / 2, RETURN[1] + SIZE / 2)) < 8
     stage.verified(first, 0.0, 0.4)
@@ -135,16 +134,10 @@ def test_a_rejected_place_is_not_tried_again_for_retry_frames():
     assert math.dist(following[-1], centre(first)) < 8   # tried again once retry_frames have passed
 
 
-def returned_target_image() -> np.ndarray:
-    image = frame(None, None)
-    image[RETURN[1]:RETURN[1] + SIZE, RETURN[0]:RETURN[0] + SIZE] = target_texture(1)
-    return image
-
-
 def test_a_candidate_is_taken_only_when_it_passes_twice_and_the_box_stays_until_then():
     stage = RedetectionConfig(every=1).new_stage()
     stage.start(frame(START), (*START, SIZE, SIZE))
-    image, last = returned_target_image(), (*START, SIZE, SIZE)
+    image, last = frame(RETURN), (*START, SIZE, SIZE)
     candidate = stage.choose_search(image, last, True, 0.0)
     found = [RETURN[0] + 1.0, RETURN[1], SIZE, SIZE]
     assert not stage.verified(found, 0.9, 0.7)   # the first pass: not taken yet
@@ -169,7 +162,7 @@ def test_a_look_alike_that_passes_once_does_not_pull_the_box_away():
         tracker.track(frame(None, None))
     assert tracker.track_state == TrackState.LOST
     # The look-alike passes its first verification (the target's own texture, there for one frame)...
-    first = tracker.track(returned_target_image())
+    first = tracker.track(frame(RETURN))
     assert stage._passed is not None and first.state == TrackState.LOST
     assert centre(first.box) == pytest.approx((START[0] + SIZE / 2, START[1] + SIZE / 2))
     # ...and then looks like something else: the box never went there.
@@ -181,7 +174,7 @@ def test_a_look_alike_that_passes_once_does_not_pull_the_box_away():
 def test_a_lost_track_that_still_half_sees_its_target_searches_only_around_its_box():
     stage = RedetectionConfig(every=1, search_below=0.25).new_stage()
     stage.start(frame(START), (*START, SIZE, SIZE))
-    image, last = returned_target_image(), (*START, SIZE, SIZE)
+    image, last = frame(RETURN), (*START, SIZE, SIZE)
     assert stage.choose_search(image, last, True, 0.3) is None   # between the gate and LOST: around the box
     candidate = stage.choose_search(image, last, True, 0.2)
     assert math.dist(centre(candidate), (RETURN[0] + SIZE / 2, RETURN[1] + SIZE / 2)) < 8
